@@ -285,6 +285,11 @@ def _count_ops(jaxpr, mult=1.0):
             arith += mult * size
         elif e.primitive.name in _TRANSCENDENTAL:
             trans += mult * size
+        if e.primitive.name == "cond":  # a uniform branch: count the costlier one (an upper bound)
+            counts = [_count_ops(b.jaxpr, mult) for b in e.params["branches"]]
+            a, t = max(counts, key=lambda c: c[0] + c[1])
+            arith, trans = arith + a, trans + t
+            continue
         for p in e.params.values():
             for sub in (p if isinstance(p, (list, tuple)) else [p]):
                 sub = getattr(sub, "jaxpr", sub)

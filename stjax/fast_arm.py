@@ -55,7 +55,7 @@ from .tasks import time_derivatives
 # codes are reused so that both paths compute the same metrics.
 _sim = importlib.import_module("stjax.simulate")
 
-__all__ = ["fast_arm_supported", "simulate_arm_st_soa"]
+__all__ = ["fast_arm_supported", "fold_spec", "simulate_arm_st_soa"]
 
 _FAST_INTEGRATORS = ("rk4", "euler")
 
@@ -173,13 +173,15 @@ def _horner(z, coefs):
     return acc
 
 
-def poly_sincos(x):
+def poly_sincos(x, nearest=jnp.round):
     """``(sin x, cos x)`` of a float array by one shared argument reduction and two polynomials (see above for the
-    accuracy and range). Differentiable (the reduction's integer part has zero derivative)."""
+    accuracy and range). Differentiable (the reduction's integer part has zero derivative). ``nearest``: the
+    rounding to an integer of the reduction (``jnp.round``; the GPU kernel passes ``floor(v + 1/2)``, since
+    Triton has no round: the two differ only at exact ties, where either is a valid reduction)."""
     x = jnp.asarray(x)
     f32 = x.dtype == jnp.float32
     p1, p2, p3, p4 = _PIO2_F32 if f32 else _PIO2_F64
-    k = jnp.round(x * (2.0 / np.pi))
+    k = nearest(x * (2.0 / np.pi))
     r = (((x - k * p1) - k * p2) - k * p3) - k * p4
     z = r * r
     if f32:
@@ -200,16 +202,118 @@ def poly_sincos(x):
     return sn, cn
 
 
+def _floor_half(v):
+    return jnp.floor(v + 0.5)
+
+
 def _sincos(t, mode):
-    """``(cos t, sin t)`` (the order _kinematics uses) by ``mode``: "lib" (jnp.cos, jnp.sin) or "poly"."""
-    if mode == "poly" and jnp.ndim(t) > 0:
-        sn, cn = poly_sincos(t)
+    """``(cos t, sin t)`` (the order _kinematics uses) by ``mode``: "lib" (jnp.cos, jnp.sin), "poly" or "poly-floor"
+    (:func:`poly_sincos` rounding by ``floor(v + 1/2)``, for Triton)."""
+    if mode in ("poly", "poly-floor") and jnp.ndim(t) > 0:
+        sn, cn = poly_sincos(t, jnp.round if mode == "poly" else _floor_half)
         return cn, sn
     return jnp.cos(t), jnp.sin(t)
 
 
 # --------------------------------------------------------------------------------------------------------------
 # Batch-minor rigid-body algorithms (the same mathematics as stjax.plants.manipulator).
+
+
+# Structural constants of the plant's parameters. An arm's DH table, centres of mass and inertia tensors hold many
+# exact zeros and ones (the paper's arm: 3 of 4 link twists, 8 of 12 centre-of-mass coordinates, every
+# off-diagonal inertia); when their values are known before tracing, they enter the expressions as Python floats
+# and the scalar algebra above folds them away (exact for finite values), which removes a large part of the
+# rigid-body arithmetic. A fold specification is static (hashable) and keys compilation: a sweep over parameter
+# values that keeps the same zeros and ones reuses the compiled function.
+
+ARM_FIELDS = ("d", "a", "alpha", "theta_offset", "mass", "com", "inertia", "friction", "gravity")
+_FOLD_FIELDS = ("d", "a", "theta_offset", "mass", "com", "inertia", "friction", "gravity")
+
+
+def _arm_fold(arm, batched):
+    """The fold specification of one arm: ``((field, ((flat_index, value), ...)), ...) + (("alpha_cs", ((link, cos,
+    sin), ...)),)``, the entries that are exactly 0 or 1 (for every realisation, if ``batched``: leading batch
+    axis) and the link twists whose cosine and sine are exact (alpha = 0 or +-pi/2 in the parameter's precision:
+    (1, 0), (0, +-1); the library's cos(fl(pi/2)) = 6e-17 is taken as the exact 0 it stands for). ``None`` if the
+    values are not concrete (traced)."""
+    out = []
+    for k in _FOLD_FIELDS + ("alpha",):
+        v = _concrete(getattr(arm, k))
+        if v is None or not np.issubdtype(v.dtype, np.floating):
+            return None
+        if batched:
+            same = np.all(v == v[:1], axis=0)
+            v = v[0]
+        else:
+            same = np.ones(v.shape, bool)
+        flat, same = v.reshape(-1), same.reshape(-1)
+        if k == "alpha":
+            quarter = np.asarray(np.pi / 2, v.dtype)
+            cs = []
+            for j, a in enumerate(flat):
+                if not same[j]:
+                    continue
+                if a == 0:
+                    cs.append((j, 1.0, 0.0))
+                elif a == quarter or a == -quarter:
+                    cs.append((j, 0.0, 1.0 if a > 0 else -1.0))
+            out.append(("alpha_cs", tuple(cs)))
+        else:
+            out.append((k, tuple((j, float(x)) for j, x in enumerate(flat) if same[j] and x in (0.0, 1.0))))
+    return tuple(out)
+
+
+def fold_spec(plant, controller, in_axes=(None, None, 0, None)):
+    """The static fold specification ``(plant's arm, controller's nominal arm)`` for concrete parameters (either
+    part ``None`` where its values are traced or ``plant`` is None). :func:`stjax.monte_carlo` computes it on the
+    host and passes it to the batch engines as ``fold=``."""
+    p = None if plant is None else _arm_fold(plant.arm, in_axes[0] == 0)
+    c = _arm_fold(controller.surface.nominal, in_axes[1] == 0)
+    return (p, c)
+
+
+class _ArmView:
+    """An arm whose fields are object arrays of scalars (Python floats for folded constants, else what ``element``
+    gives for an entry), and ``alpha_cs``: each link twist's (cos, sin). What the scalar routines here index."""
+
+    def __init__(self, fields, alpha_cs):
+        for k in ARM_FIELDS:
+            setattr(self, k, fields[k])
+        self.alpha_cs = alpha_cs
+
+
+def _object_array(shape, element):
+    out = np.empty(shape, dtype=object)
+    for idx in np.ndindex(*shape):
+        out[idx] = element(idx)
+    return out
+
+
+def _arm_view(fields, fold, cos_sin):
+    """:class:`_ArmView` of ``fields`` (name -> object array of scalars) with the constants of ``fold`` (one part of
+    :func:`fold_spec`, or None) in place; ``cos_sin(i)`` gives a link twist's (cos, sin) where not folded."""
+    fields = {k: v.copy() for k, v in fields.items()}
+    cs_fixed = {}
+    for name, entries in fold or ():
+        if name == "alpha_cs":
+            cs_fixed = {j: (c, s) for j, c, s in entries}
+            continue
+        flat = fields[name].reshape(-1)
+        for j, val in entries:
+            flat[j] = val
+        fields[name] = flat.reshape(fields[name].shape)
+    n = fields["alpha"].shape[0]
+    return _ArmView(fields, [cs_fixed[i] if i in cs_fixed else cos_sin(i) for i in range(n)])
+
+
+def _fold_arm(arm, fold, batched):
+    """:func:`_arm_view` of a batch-minor arm (``batched``: trailing batch axis on every field)."""
+    fields = {}
+    for k in ARM_FIELDS:
+        a = jnp.asarray(getattr(arm, k))
+        base = a.shape[:-1] if batched else a.shape
+        fields[k] = _object_array(base, lambda idx, a=a: a[idx])
+    return _arm_view(fields, fold, lambda i: (jnp.cos(fields["alpha"][i]), jnp.sin(fields["alpha"][i])))
 
 
 class _Kin:
@@ -246,14 +350,15 @@ def _kinematics(arm, q, one=None, with_inertia=True, sincos="lib"):
     n = len(q)
     z, o, Rs = [], [(0.0, 0.0, 0.0)], []
     R = None
-    th = [q[i] + arm.theta_offset[i] for i in range(n)]
+    th = [_add(q[i], arm.theta_offset[i]) for i in range(n)]
     cs = _materialize([_sincos(t, sincos) for t in th], one)
+    alpha_cs = getattr(arm, "alpha_cs", None)
     for i in range(n):
         ct, st = cs[i]
-        ca, sa = jnp.cos(arm.alpha[i]), jnp.sin(arm.alpha[i])
+        ca, sa = alpha_cs[i] if alpha_cs is not None else (jnp.cos(arm.alpha[i]), jnp.sin(arm.alpha[i]))
         a, d = arm.a[i], arm.d[i]
-        Rl = ((ct, -st * ca, st * sa), (st, ct * ca, -ct * sa), (0.0, sa, ca))
-        pl = (a * ct, a * st, d)
+        Rl = ((ct, -_mul(st, ca), _mul(st, sa)), (st, _mul(ct, ca), -_mul(ct, sa)), (0.0, sa, ca))
+        pl = (_mul(a, ct), _mul(a, st), d)
         if R is None:
             z.append((0.0, 0.0, 1.0))
             R, o_new = Rl, pl
@@ -496,7 +601,7 @@ def simulate_arm_st_soa(plant, controller, task, disturbance, *, x0=None, in_axe
                         batch_size=None, horizon, dt, Ts=None, integrator="rk4", transient_s=5.0, sigma_tol=1e-3,
                         state_bound=1e3, t0=0.0, remat=None, unroll=1, stage_loop=True,
                         materialize=True, dtype=None, sincos="poly", special_disturbance=True,
-                        runtime_classic=True) -> _sim.Solution:
+                        runtime_classic=True, fold=True) -> _sim.Solution:
     """A batch of arm super-twisting closed loops, batch-minor; returns a batch-major :class:`stjax.Solution` as
     ``jax.vmap(stjax.simulate, in_axes=...)`` would (metrics, status, fail_time, final_state, final_cstate).
 
@@ -519,6 +624,11 @@ def simulate_arm_st_soa(plant, controller, task, disturbance, *, x0=None, in_axe
         runtime_classic: if the reaching-law exponent is not concrete (traced, as in the Monte Carlo chunk
             function), decide at run time by ``lax.cond`` whether it is -1/2 and then use ``sqrt``/``sign`` instead
             of ``pow`` (derivatives, also with respect to the exponent, are those of the ``pow`` form).
+        fold: fold the exact zeros and ones of the plant's and the controller's arm parameters into the expressions
+            (see :func:`fold_spec`): ``True`` (from their values, where concrete at this call), ``False`` (none),
+            or a :func:`fold_spec` computed beforehand (what :func:`stjax.monte_carlo` passes, since inside its
+            compiled chunk function the parameters are traced). Exact for finite values; twists of +-pi/2 use
+            cos = 0 exactly instead of cos(fl(pi/2)) = 6e-17.
         Other options as for :func:`stjax.simulate`.
     """
     ok, why = fast_arm_supported(plant, controller, integrator=integrator)
@@ -531,17 +641,29 @@ def simulate_arm_st_soa(plant, controller, task, disturbance, *, x0=None, in_axe
         raise ValueError(f"simulate_arm_st_soa: `sincos` must be 'poly' or 'lib', got {sincos!r}.")
     tricks = (sincos, bool(special_disturbance), bool(runtime_classic))
     return _soa_jit(plant, controller, task, disturbance, x0, in_axes, B, cfg, _classic_exponent(controller),
-                    remat, unroll, bool(stage_loop), bool(materialize), dtype, tricks)
+                    remat, unroll, bool(stage_loop), bool(materialize), dtype, tricks,
+                    resolve_fold(fold, plant, controller, in_axes))
+
+
+def resolve_fold(fold, plant, controller, in_axes):
+    """``fold`` option -> a :func:`fold_spec` (``True``: from the concrete values now; ``False``/``None``: none)."""
+    if fold is True:
+        return fold_spec(plant, controller, in_axes)
+    if fold is False or fold is None:
+        return (None, None)
+    if not (isinstance(fold, tuple) and len(fold) == 2):
+        raise ValueError(f"`fold` must be True, False or a stjax.fast_arm.fold_spec(...) pair, got {fold!r}.")
+    return fold
 
 
 def _soa_core(plant, controller, task, disturbance, x0, in_axes, B, cfg, classic, remat, unroll, stage_loop,
-              materialize, dtype, tricks=("lib", False, False)):
+              materialize, dtype, tricks=("lib", False, False), fold=(None, None)):
     sincos, special_disturbance, runtime_classic = tricks
     pax, cax, dax, xax = in_axes
-    arm = _cast(_to_minor(plant.arm, pax == 0), dtype)
+    arm = _fold_arm(_cast(_to_minor(plant.arm, pax == 0), dtype), fold[0], pax == 0)
     tau_max = _cast(_to_minor(plant.tau_max, pax == 0), dtype)
     surface, law = controller.surface, controller.reaching_law
-    nom = _cast(_to_minor(surface.nominal, cax == 0), dtype)
+    nom = _fold_arm(_cast(_to_minor(surface.nominal, cax == 0), dtype), fold[1], cax == 0)
     slope = _cast(_to_minor(surface.slope, cax == 0), dtype)
     k1 = _cast(_to_minor(law.k1, cax == 0), dtype)
     k2 = _cast(_to_minor(law.k2, cax == 0), dtype)

@@ -51,6 +51,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .fast_arm import fast_arm_supported, simulate_arm_st_soa
+from .fast_arm import fold_spec as _fold_spec
 from .pallas_arm import pallas_arm_supported, simulate_arm_st_pallas
 from .simulate import STATUS_NAMES, Solution, default_initial_state, simulate, summarize
 
@@ -121,11 +122,22 @@ def simulate_batch(plant, controller, task, disturbance=None, *, x0=None, in_axe
 
 # Options that only one engine takes (the others drop them).
 _ENGINE_OPTIONS = {
-    "fast": ("remat", "unroll", "stage_loop", "materialize", "sincos", "special_disturbance", "runtime_classic"),
-    "pallas": ("block", "num_warps", "interpret"),
+    "fast": ("remat", "unroll", "stage_loop", "materialize", "sincos", "special_disturbance", "runtime_classic",
+             "fold"),
+    "pallas": ("block", "num_warps", "interpret", "sincos", "runtime_classic", "fold"),
     "generic": (),
 }
 _BACKENDS = ("auto", "fast", "pallas", "generic")
+
+
+def engine_options(engine, plant, controller, plant_fn, opts) -> dict:
+    """``opts`` plus what the chunk function's engine needs to know of the concrete values before they are traced:
+    the fast path's and the kernel's fold specification (:func:`stjax.fast_arm.fold_spec`; the plant's part only
+    without ``plant_fn``, whose realisations may move any parameter off zero), unless ``opts`` sets ``fold``."""
+    opts = dict(opts)
+    if engine in ("fast", "pallas") and opts.get("fold", True) is True:
+        opts["fold"] = _fold_spec(None if plant_fn is not None else plant, controller)
+    return opts
 
 
 def resolve_backend(plant, controller, backend="auto", *, disturbance=None, in_axes=(None, None, 0, None),
@@ -513,7 +525,8 @@ def monte_carlo(
     in_axes = (0 if plant_fn is not None else None, None, 0, 0 if initial_state_fn is not None else None)
     resolved = resolve_backend(plant, controller, backend, disturbance=dist_shape, in_axes=in_axes,
                                prefer_kernel=devices[0].platform == "gpu", **opts)
-    spec = _Spec(disturbance_fn, initial_state_fn, plant_fn, tuple(sorted(opts.items())), resolved)
+    spec = _Spec(disturbance_fn, initial_state_fn, plant_fn,
+                 tuple(sorted(engine_options(resolved, plant, controller, plant_fn, opts).items())), resolved)
     n_dev = len(devices)
     # Always a mesh, also of one device: then one device and several run the same per-device program.
     mesh = batch_mesh(devices)

@@ -37,7 +37,7 @@ _sim = importlib.import_module("stjax.simulate")
 
 __all__ = ["pallas_arm_supported", "simulate_arm_st_pallas"]
 
-_ARM_FIELDS = ("d", "a", "alpha", "theta_offset", "mass", "com", "inertia", "friction", "gravity")
+_ARM_FIELDS = _fa.ARM_FIELDS
 _DIST_FIELDS = ("amplitude", "omega", "q_gain", "qd_gain", "phase")
 _SHARED_METRICS = ("n", "ws_max", "ws_max_after")
 
@@ -81,18 +81,10 @@ class _Layout:
         return out
 
 
-class _ArmView:
-    """A :class:`~stjax.SerialManipulator` whose fields are object arrays of in-kernel scalars (what the scalar
-    routines of :mod:`stjax.fast_arm` index)."""
-
-    def __init__(self, fields):
-        for k in _ARM_FIELDS:
-            setattr(self, k, fields[k])
-
-
 def simulate_arm_st_pallas(plant, controller, task, disturbance, *, x0=None, in_axes=(None, None, 0, None),
                            batch_size=None, horizon, dt, Ts=None, integrator="rk4", transient_s=5.0, sigma_tol=1e-3,
-                           state_bound=1e3, t0=0.0, dtype=None, block=128, num_warps=4, interpret=False) -> _sim.Solution:
+                           state_bound=1e3, t0=0.0, dtype=None, block=128, num_warps=4, interpret=False,
+                           sincos="poly", runtime_classic=True, fold=True) -> _sim.Solution:
     """A batch of arm super-twisting closed loops in one Pallas kernel; returns a batch-major
     :class:`stjax.Solution` as :func:`stjax.fast_arm.simulate_arm_st_soa` does.
 
@@ -101,6 +93,11 @@ def simulate_arm_st_pallas(plant, controller, task, disturbance, *, x0=None, in_
             :func:`stjax.fast_arm.simulate_arm_st_soa` (the plant must be shared: ``in_axes[0] is None``).
         block: realisations per kernel program (a power of two); ``num_warps``: GPU warps per program.
         interpret: run the kernel in Pallas's interpreter (any back end; for tests).
+        sincos: ``"poly"`` (one shared reduction per angle, :func:`stjax.fast_arm.poly_sincos`) or ``"lib"``
+            (the library's sine and cosine, each reduced separately) for the joint angles and the disturbance.
+        runtime_classic: with a traced exponent (as in the Monte Carlo chunk function), test at run time whether it
+            is -1/2 and then use ``sqrt``/``sign`` instead of ``pow`` (one uniform branch per step).
+        fold: as for :func:`stjax.fast_arm.simulate_arm_st_soa` (the arms' exact zeros and ones folded).
         Other options as for :func:`stjax.simulate`.
     """
     ok, why = pallas_arm_supported(plant, controller, disturbance, in_axes=in_axes, integrator=integrator)
@@ -108,6 +105,8 @@ def simulate_arm_st_pallas(plant, controller, task, disturbance, *, x0=None, in_
         raise ValueError(f"simulate_arm_st_pallas: configuration not supported ({why}); use stjax.simulate_batch.")
     if block < 1 or block & (block - 1):
         raise ValueError(f"simulate_arm_st_pallas: `block` must be a power of two, got {block}.")
+    if sincos not in ("poly", "lib"):
+        raise ValueError(f"simulate_arm_st_pallas: `sincos` must be 'poly' or 'lib', got {sincos!r}.")
     cfg, disturbance, dtype, B = _fa._batch_setup(
         "simulate_arm_st_pallas", plant, controller, disturbance, x0, in_axes, batch_size, dtype, horizon=horizon,
         dt=dt, Ts=Ts, integrator=integrator, transient_s=transient_s, sigma_tol=sigma_tol, state_bound=state_bound,
@@ -115,7 +114,8 @@ def simulate_arm_st_pallas(plant, controller, task, disturbance, *, x0=None, in_
     same_kin = _same_kinematics(plant.arm, controller.surface.nominal) and in_axes[1] is None
     return _pallas_jit(plant, controller, task, disturbance, x0, tuple(in_axes), B, cfg,
                        _fa._classic_exponent(controller), same_kin, int(block), int(num_warps), bool(interpret),
-                       jnp.dtype(dtype))
+                       jnp.dtype(dtype), ("poly-floor" if sincos == "poly" else "lib", bool(runtime_classic)),
+                       _fa.resolve_fold(fold, plant, controller, in_axes))
 
 
 def _same_kinematics(arm, nom):
@@ -129,9 +129,10 @@ def _same_kinematics(arm, nom):
 
 
 def _pallas_core(plant, controller, task, disturbance, x0, in_axes, B, cfg, classic, same_kin, block, num_warps,
-                 interpret, dtype):
+                 interpret, dtype, tricks=("lib", False), fold=(None, None)):
     from jax.experimental import pallas as pl
 
+    sincos, runtime_classic = tricks
     _, cax, dax, xax = in_axes
     n = int(np.shape(plant.arm.d)[-1])
     h = cfg.dt * cfg.n_sub
@@ -161,6 +162,11 @@ def _pallas_core(plant, controller, task, disturbance, x0, in_axes, B, cfg, clas
         add_shared("arm." + k, getattr(plant.arm, k), shape)
         # A batched controller (a sweep built by vmap) carries a batched nominal model: one row per entry.
         (add_per if cax == 0 else add_shared)("nom." + k, getattr(surface.nominal, k), shape)
+    # The link twists' cosines and sines, once, outside the kernel.
+    for part, arm_, batched in (("arm", plant.arm, False), ("nom", surface.nominal, cax == 0)):
+        alpha = jnp.asarray(arm_.alpha, dtype)
+        (add_per if batched else add_shared)(part + ".alpha_c", jnp.cos(alpha), (n,))
+        (add_per if batched else add_shared)(part + ".alpha_s", jnp.sin(alpha), (n,))
     add_shared("tau_max", plant.tau_max, (n,))
     # RK4 (time fraction, weight, next-stage increment) per stage, read by the kernel's stage loop.
     add_shared("rk4", np.array([[0.0, 0.5, 0.5, 1.0], [1.0, 2.0, 2.0, 1.0], [0.5, 0.5, 1.0, 0.0]]), (3, 4))
@@ -169,6 +175,9 @@ def _pallas_core(plant, controller, task, disturbance, x0, in_axes, B, cfg, clas
         gains["width"] = law.smooth_width
     for k, v in gains.items():
         (add_per if cax == 0 else add_shared)(k, v, (n,))
+    rt_classic = runtime_classic and not classic and not smooth
+    if rt_classic:  # one flag for the whole batch: the branch is uniform
+        add_shared("classic", jnp.all(jnp.asarray(law.lam) == -0.5), ())
     if not no_dist:
         for k in _DIST_FIELDS:
             (add_per if dax == 0 else add_shared)("F." + k, getattr(disturbance, k), (n,))
@@ -216,8 +225,9 @@ def _pallas_core(plant, controller, task, disturbance, x0, in_axes, B, cfg, clas
         P = shared.view(lambda j: p_ref[j])
         R = per.view(lambda j: rows_ref[j, :])
         V = {**P, **R}
-        arm = _ArmView({k: V["arm." + k] for k in _ARM_FIELDS})
-        nom = _ArmView({k: V["nom." + k] for k in _ARM_FIELDS})
+        arm, nom = (_fa._arm_view({k: V[part + "." + k] for k in _ARM_FIELDS}, f,
+                                  lambda i, part=part: (V[part + ".alpha_c"][i], V[part + ".alpha_s"][i]))
+                    for part, f in (("arm", fold[0]), ("nom", fold[1])))
         tau_lim = list(V["tau_max"])
         k1, k2, lam, slope = (list(V[k]) for k in ("k1", "k2", "lam", "slope"))
         width = list(V["width"]) if smooth else None
@@ -228,13 +238,14 @@ def _pallas_core(plant, controller, task, disturbance, x0, in_axes, B, cfg, clas
         def F(t, q, qd):
             if no_dist:
                 return [0.0] * n
-            return [-Fp["amplitude"][i] * jnp.cos(Fp["omega"][i] * t + Fp["q_gain"][i] * q[i]
-                                                   + Fp["qd_gain"][i] * qd[i] + Fp["phase"][i]) for i in range(n)]
+            return [-Fp["amplitude"][i] * _fa._sincos(Fp["omega"][i] * t + Fp["q_gain"][i] * q[i]
+                                                      + Fp["qd_gain"][i] * qd[i] + Fp["phase"][i], sincos)[0]
+                    for i in range(n)]
 
         def plant_f(xl, t, tau):
             q, qd = xl[:n], xl[n:]
             Fv = F(t, q, qd)
-            qdd = _fa._forward_dynamics(arm, q, qd, [_fa._sub(tau[i], Fv[i]) for i in range(n)])
+            qdd = _fa._forward_dynamics(arm, q, qd, [_fa._sub(tau[i], Fv[i]) for i in range(n)], sincos=sincos)
             return list(qd) + [a + zero for a in qdd]
 
         def integrate(xl, t, tau):
@@ -254,15 +265,26 @@ def _pallas_core(plant, controller, task, disturbance, x0, in_axes, B, cfg, clas
             c = jax.lax.fori_loop(0, 4, stage, tuple(xl) + tuple(zero for _ in xl))
             return [x_ + (d / 6.0) * a_ for x_, a_ in zip(xl, c[2 * n:])]
 
-        def reach(z, s, i):
+        def powers(s, i, classic):
             p1, p2 = (0.5, 0.0) if classic else (1.0 + lam[i], 1.0 + 2.0 * lam[i])
             if width is not None:
-                s1, s2 = smooth_sig(s, p1, width[i]), smooth_sig(s, p2, width[i])
-            elif classic:  # sig(s, 1/2) and sig(s, 0) without pow
-                s1, s2 = sign(s) * jnp.sqrt(jnp.abs(s)), sign(s)
+                return smooth_sig(s, p1, width[i]), smooth_sig(s, p2, width[i])
+            if classic:  # sig(s, 1/2) and sig(s, 0) without pow
+                return sign(s) * jnp.sqrt(jnp.abs(s)), sign(s)
+            return sig(s, p1), sig(s, p2)
+
+        def reach_all(zs, sigma):
+            def all_powers(classic, *s):
+                return tuple(p for i in range(n) for p in powers(s[i], i, classic))
+
+            if rt_classic:
+                flat = jax.lax.cond(V["classic"][()] != 0, lambda *s: all_powers(True, *s),
+                                    lambda *s: all_powers(False, *s), *sigma)
             else:
-                s1, s2 = sig(s, p1), sig(s, p2)
-            return -k1[i] * s1 + z, -k2[i] * s2
+                flat = all_powers(classic, *sigma)
+            u = [-k1[i] * flat[2 * i] + zs[i] for i in range(n)]
+            zdot = [-k2[i] * flat[2 * i + 1] for i in range(n)]
+            return u, zdot
 
         def body(k, carry):
             x, zs, m, status, fail_time = carry
@@ -273,8 +295,8 @@ def _pallas_core(plant, controller, task, disturbance, x0, in_axes, B, cfg, clas
             e = [ref[i] - q[i] for i in range(n)]
             ed = [ref[n + i] - qd[i] for i in range(n)]
             sigma = [ed[i] + slope[i] * e[i] for i in range(n)]
-            u, zdot = zip(*[reach(zs[i], sigma[i], i) for i in range(n)])
-            kin_nom = _fa._kinematics(nom, q)
+            u, zdot = reach_all(zs, sigma)
+            kin_nom = _fa._kinematics(nom, q, sincos=sincos)
             v = [ref[2 * n + i] + slope[i] * ed[i] - u[i] for i in range(n)]
             tau_cmd = _fa._rnea(nom, kin_nom, qd, v)
             tau = [jnp.clip(tau_cmd[i], -tau_lim[i], tau_lim[i]) for i in range(n)]
@@ -285,7 +307,7 @@ def _pallas_core(plant, controller, task, disturbance, x0, in_axes, B, cfg, clas
             else:
                 x_new = integrate(xl, t, tau)
             z_new = [zs[i] + h * zdot[i] for i in range(n)]
-            tip = (kin_nom if same_kin else _fa._kinematics(arm, q, with_inertia=False)).o[-1]
+            tip = (kin_nom if same_kin else _fa._kinematics(arm, q, with_inertia=False, sincos=sincos)).o[-1]
             dp = [tip[j] - ref[3 * n + j] for j in range(3)]
             ws = jnp.sqrt(dp[0] * dp[0] + dp[1] * dp[1] + dp[2] * dp[2]) + zero
             active = status == _sim.STATUS_OK
