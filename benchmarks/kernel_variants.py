@@ -75,13 +75,21 @@ def main(argv=None):
             rel = None
             if outs[0] is not None and i > 0:
                 ok = np.asarray(outs[0][1]) == 0
-                rel = 0.0
-                for r0, ri in zip(jax.tree_util.tree_leaves(outs[0][0]), jax.tree_util.tree_leaves(out[0])):
-                    r0, ri = np.asarray(r0, np.float64)[ok], np.asarray(ri, np.float64)[ok]
-                    rel = max(rel, float(np.max(np.abs(ri - r0) / np.maximum(np.abs(r0), 1e-30), initial=0.0)))
-                rel = dict(max_rel_metric_diff=rel,
+                per = {}
+                for name in outs[0][0]:
+                    r0 = np.asarray(outs[0][0][name], np.float64)[ok]
+                    ri = np.asarray(out[0][name], np.float64)[ok]
+                    d = np.abs(ri - r0) / np.maximum(np.abs(r0), 1e-30)
+                    per[name] = dict(max=float(d.max(initial=0.0)), median=float(np.median(d)),
+                                     n_above_1e_6=int((d > 1e-6).sum()))
+                worst = max(per, key=lambda k: per[k]["max"])
+                rel = dict(max_rel_metric_diff=per[worst]["max"], worst_metric=worst, per_metric=per,
+                           n_ok=int(ok.sum()),
                            status_equal=bool(np.array_equal(np.asarray(outs[0][1]), np.asarray(out[1]))))
-            print(f"B={B} v{i} {v}: compile {cs:.1f} s, agreement with v0 {rel}", flush=True)
+            short = None if rel is None else {k: rel[k] for k in rel if k != "per_metric"}
+            if rel is not None:
+                short["worst"] = rel["per_metric"][rel["worst_metric"]]
+            print(f"B={B} v{i} {v}: compile {cs:.1f} s, agreement with v0 {short}", flush=True)
             recs.append(dict(info, kind="compile", batch=B, variant=v, compile_s=cs, agreement=rel))
         best = [float("inf")] * len(variants)
         for r in range(a.rounds):

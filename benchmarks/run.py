@@ -184,6 +184,9 @@ def job_throughput(job, base):
     if engine == "pallas":
         opts["block"] = job.get("block", 128)
         opts["num_warps"] = job.get("num_warps", 4)
+    if "fold" in job:
+        opts["fold"] = job["fold"]
+    opts = mc.engine_options(engine, plant, ctrl, None, opts)  # as monte_carlo: the fold specification
     spec = mc._Spec(cosine_family, None, None, tuple(sorted(opts.items())), engine)
     devices = jax.devices()[: job.get("devices", 1)]
     mesh = mc.batch_mesh(devices)
@@ -216,7 +219,8 @@ def job_throughput(job, base):
                    compiler_options=xla_opts,
                    n_devices=len(devices), realisation_steps_per_s=rs, best_s=best, median_s=median, reps=reps,
                    compile_s=compile_s, n_failed=n_failed, xla_memory_bytes=mc._memory_bytes(compiled),
-                   load_before=load0, load_after=_load(), options={k: v for k, v in opts.items()},
+                   load_before=load0, load_after=_load(),
+                   options={k: (bool(v) if k == "fold" else v) for k, v in opts.items()},
                    **_peak_memory())
         if flops_per_rs is not None:
             rec.update(flops_per_realisation_step=flops_per_rs, achieved_flops_per_s=flops_per_rs * rs,

@@ -434,8 +434,9 @@ def _mass_matrix(arm, kin):
     return M
 
 
-def _cholesky_solve(M, b):
-    """Solve ``M x = b`` for SPD ``M`` (upper triangle given) by an unrolled Cholesky factorisation."""
+def _cholesky_solve(M, b, rsqrt=False):
+    """Solve ``M x = b`` for SPD ``M`` (upper triangle given) by an unrolled Cholesky factorisation (``rsqrt``: the
+    inverse pivots by one reciprocal square root instead of a square root and a division)."""
     n = len(b)
     L = {}
     inv_diag = [None] * n
@@ -443,8 +444,7 @@ def _cholesky_solve(M, b):
         s = M[(j, j)]
         for k in range(j):
             s = _sub(s, _mul(L[(j, k)], L[(j, k)]))
-        d = jnp.sqrt(s)
-        inv_diag[j] = 1.0 / d
+        inv_diag[j] = jax.lax.rsqrt(s) if rsqrt else 1.0 / jnp.sqrt(s)
         for i in range(j + 1, n):
             s = M[(j, i)]
             for k in range(j):
@@ -465,12 +465,12 @@ def _cholesky_solve(M, b):
     return x
 
 
-def _forward_dynamics(arm, q, qd, tau_minus_F, one=None, sincos="lib"):
+def _forward_dynamics(arm, q, qd, tau_minus_F, one=None, sincos="lib", rsqrt=False):
     kin = _kinematics(arm, q, one, sincos=sincos)
     bias = _rnea(arm, kin, qd, None)
     M = _mass_matrix(arm, kin)
     M, bias = _materialize((M, bias), one)
-    return _materialize(_cholesky_solve(M, [_sub(t, b) for t, b in zip(tau_minus_F, bias)]), one)
+    return _materialize(_cholesky_solve(M, [_sub(t, b) for t, b in zip(tau_minus_F, bias)], rsqrt), one)
 
 
 # --------------------------------------------------------------------------------------------------------------

@@ -124,7 +124,7 @@ def simulate_batch(plant, controller, task, disturbance=None, *, x0=None, in_axe
 _ENGINE_OPTIONS = {
     "fast": ("remat", "unroll", "stage_loop", "materialize", "sincos", "special_disturbance", "runtime_classic",
              "fold"),
-    "pallas": ("block", "num_warps", "interpret", "sincos", "runtime_classic", "fold"),
+    "pallas": ("block", "num_warps", "interpret", "sincos", "runtime_classic", "fold", "rsqrt"),
     "generic": (),
 }
 _BACKENDS = ("auto", "fast", "pallas", "generic")
@@ -265,6 +265,15 @@ _COMPILED: dict = {}
 
 def _align(per_device: int) -> int:
     return max(_ALIGN, -(-int(per_device) // _ALIGN) * _ALIGN)
+
+
+def _balanced(per_dev_max: int, n_per_dev: int) -> int:
+    """The per-device chunk size for ``n_per_dev`` realisations per device in as few chunks as ``per_dev_max``
+    allows, spread evenly so that the last chunk pads as little as possible (10^4 realisations in chunks of 8192
+    computed 16 384; balanced, 2 x 5024)."""
+    per_dev_max = _align(per_dev_max)
+    n_chunks = -(-n_per_dev // per_dev_max)
+    return min(per_dev_max, _align(-(-n_per_dev // n_chunks)))
 
 
 def _index_dtype():
@@ -583,14 +592,14 @@ def monte_carlo(
         on_gpu = devices[0].platform != "cpu"
         cap = max_chunk_size or ((1 << 20) if on_gpu else 4096 * n_dev)
         budget = memory_budget or _default_budget()
-        per_dev = _align(min(cap // n_dev, n_per_dev))
+        per_dev = _balanced(min(cap // n_dev, n_per_dev), n_per_dev)
         while True:
             compiled = compiled_for(per_dev * n_dev)
             mem = _memory_bytes(compiled)
             if mem is None or mem <= budget * n_dev or per_dev <= _ALIGN:
                 break
             shrink = max(2, int(np.ceil(mem / (budget * n_dev))))
-            per_dev = max(_ALIGN, (per_dev // shrink) // _ALIGN * _ALIGN)
+            per_dev = _balanced(max(_ALIGN, (per_dev // shrink) // _ALIGN * _ALIGN), n_per_dev)
         chunk_size = per_dev * n_dev
     else:
         chunk_size = _align(-(-int(chunk_size) // n_dev)) * n_dev

@@ -84,7 +84,7 @@ class _Layout:
 def simulate_arm_st_pallas(plant, controller, task, disturbance, *, x0=None, in_axes=(None, None, 0, None),
                            batch_size=None, horizon, dt, Ts=None, integrator="rk4", transient_s=5.0, sigma_tol=1e-3,
                            state_bound=1e3, t0=0.0, dtype=None, block=128, num_warps=4, interpret=False,
-                           sincos="poly", runtime_classic=True, fold=True) -> _sim.Solution:
+                           sincos="poly", runtime_classic=True, fold=True, rsqrt=False) -> _sim.Solution:
     """A batch of arm super-twisting closed loops in one Pallas kernel; returns a batch-major
     :class:`stjax.Solution` as :func:`stjax.fast_arm.simulate_arm_st_soa` does.
 
@@ -98,6 +98,7 @@ def simulate_arm_st_pallas(plant, controller, task, disturbance, *, x0=None, in_
         runtime_classic: with a traced exponent (as in the Monte Carlo chunk function), test at run time whether it
             is -1/2 and then use ``sqrt``/``sign`` instead of ``pow`` (one uniform branch per step).
         fold: as for :func:`stjax.fast_arm.simulate_arm_st_soa` (the arms' exact zeros and ones folded).
+        rsqrt: the Cholesky solve's inverse pivots by ``rsqrt`` instead of ``1 / sqrt`` (one operation, not two).
         Other options as for :func:`stjax.simulate`.
     """
     ok, why = pallas_arm_supported(plant, controller, disturbance, in_axes=in_axes, integrator=integrator)
@@ -114,7 +115,7 @@ def simulate_arm_st_pallas(plant, controller, task, disturbance, *, x0=None, in_
     same_kin = _same_kinematics(plant.arm, controller.surface.nominal) and in_axes[1] is None
     return _pallas_jit(plant, controller, task, disturbance, x0, tuple(in_axes), B, cfg,
                        _fa._classic_exponent(controller), same_kin, int(block), int(num_warps), bool(interpret),
-                       jnp.dtype(dtype), ("poly-floor" if sincos == "poly" else "lib", bool(runtime_classic)),
+                       jnp.dtype(dtype), ("poly-floor" if sincos == "poly" else "lib", bool(runtime_classic), bool(rsqrt)),
                        _fa.resolve_fold(fold, plant, controller, in_axes))
 
 
@@ -129,10 +130,10 @@ def _same_kinematics(arm, nom):
 
 
 def _pallas_core(plant, controller, task, disturbance, x0, in_axes, B, cfg, classic, same_kin, block, num_warps,
-                 interpret, dtype, tricks=("lib", False), fold=(None, None)):
+                 interpret, dtype, tricks=("lib", False, False), fold=(None, None)):
     from jax.experimental import pallas as pl
 
-    sincos, runtime_classic = tricks
+    sincos, runtime_classic, rsqrt = tricks
     _, cax, dax, xax = in_axes
     n = int(np.shape(plant.arm.d)[-1])
     h = cfg.dt * cfg.n_sub
@@ -245,7 +246,8 @@ def _pallas_core(plant, controller, task, disturbance, x0, in_axes, B, cfg, clas
         def plant_f(xl, t, tau):
             q, qd = xl[:n], xl[n:]
             Fv = F(t, q, qd)
-            qdd = _fa._forward_dynamics(arm, q, qd, [_fa._sub(tau[i], Fv[i]) for i in range(n)], sincos=sincos)
+            qdd = _fa._forward_dynamics(arm, q, qd, [_fa._sub(tau[i], Fv[i]) for i in range(n)], sincos=sincos,
+                                        rsqrt=rsqrt)
             return list(qd) + [a + zero for a in qdd]
 
         def integrate(xl, t, tau):

@@ -67,7 +67,7 @@ def _run(plant, ctrl, task, dist, x0, **opts):
                                dt=1e-3, **opts)
 
 
-PLAIN = dict(sincos="lib", special_disturbance=False, runtime_classic=False)
+PLAIN = dict(sincos="lib", special_disturbance=False, runtime_classic=False, fold=False)
 _CACHE = {}
 
 
@@ -100,7 +100,8 @@ def _check_agree(ref, out, tol):
 
 
 def test_fast_path_tricks_agree():
-    """Poly sincos + the cosine disturbance by formula + the run-time classic test vs the plain path."""
+    """Poly sincos + the cosine disturbance by formula + the run-time classic test + the folded arm constants vs the
+    plain path."""
     _check_agree(_plain(), _default(), 1e-12)
 
 
@@ -142,3 +143,85 @@ def test_runtime_classic_powers_and_derivatives(lam, width):
     _, d_want = jax.jvp(lambda s, l: _st_powers(s, l, w, False, False), (sl, lam), (ts, jnp.ones(())))
     np.testing.assert_allclose(np.asarray(d_got), np.asarray(d_want), rtol=1e-14)
     assert np.all(np.isfinite(np.asarray(d_got)))
+
+
+# ---- folding the arms' exact zeros and ones (fast_arm.fold_spec)
+
+
+def test_fold_spec_finds_the_exact_constants(arm):
+    """Every folded entry is exactly 0 or 1 in the arm, every exact 0/1 is folded; twists of 0 and pi/2 get exact
+    (cos, sin); a traced arm folds nothing."""
+    from stjax.fast_arm import _FOLD_FIELDS, fold_spec
+
+    plant, ctrl = stjax.ManipulatorPlant(arm), stjax.arm_super_twisting(arm)
+    p, c = fold_spec(plant, ctrl)
+    assert p == c
+    spec = dict(p)
+    for k in _FOLD_FIELDS:
+        flat = np.asarray(getattr(arm, k)).reshape(-1)
+        want = {j: float(v) for j, v in enumerate(flat) if v == 0.0 or v == 1.0}
+        assert dict(spec[k]) == want, k
+    assert len(spec["com"]) == 8 and len(spec["inertia"]) == 24  # the paper's arm: in-plane c.o.m., diagonal I
+    assert spec["alpha_cs"] == ((0, 0.0, 1.0), (1, 1.0, 0.0), (2, 1.0, 0.0), (3, 1.0, 0.0))
+    seen = []
+    jax.jit(lambda a: seen.append(fold_spec(stjax.ManipulatorPlant(a), ctrl)) or jnp.zeros(()))(arm)
+    assert seen[0][0] is None and seen[0][1] == c  # traced plant: nothing; the closed-over controller: concrete
+
+
+def test_fold_batched_plant_keeps_entries_that_differ(arm):
+    """A batched plant whose realisations differ in one entry that is zero in the others: that entry is not folded,
+    and the fast path still agrees with vmap(simulate) per realisation."""
+    from stjax.fast_arm import fold_spec
+
+    com = jnp.stack([jnp.asarray(arm.com), jnp.asarray(arm.com).at[1, 1].set(0.004)])
+    plant1 = stjax.ManipulatorPlant(arm)
+    plants = jax.tree_util.tree_map(lambda a: jnp.stack([jnp.asarray(a)] * 2), plant1)
+    plants = eqx_tree_at(lambda p: p.arm.com, plants, com)
+    ctrl = stjax.arm_super_twisting(arm)
+    p, _ = fold_spec(plants, ctrl, (0, None, 0, None))
+    folded_com = {j for j, _ in dict(p)["com"]}
+    assert 4 not in folded_com and {0, 2, 5} <= folded_com  # com[1, 1] is flat index 4
+    task = stjax.arm_paper_task(arm)
+    x0 = jnp.asarray(stjax.montecarlo.default_initial_state(stjax.ManipulatorPlant(arm), task)).at[:4].add(0.05)
+    kw = dict(x0=x0, in_axes=(0, None, None, None), horizon=0.01, dt=1e-3, integrator="euler")
+    fast = stjax.simulate_batch(plants, ctrl, task, None, backend="fast", **kw)
+    ref = stjax.simulate_batch(plants, ctrl, task, None, backend="generic", **kw)
+    np.testing.assert_allclose(fast.final_state, ref.final_state, rtol=1e-12, atol=1e-13)
+    assert float(jnp.max(jnp.abs(fast.final_state[0] - fast.final_state[1]))) > 1e-9  # the entry matters
+
+
+def eqx_tree_at(where, tree, value):
+    import equinox as eqx
+
+    return eqx.tree_at(where, tree, value)
+
+
+def test_fold_removes_work(arm):
+    """The folded forward dynamics is a much shorter program (the point of folding): fewer than 75 % of the
+    unfolded one's equations for the paper's arm."""
+    from stjax import fast_arm as fa
+
+    plant, ctrl = stjax.ManipulatorPlant(arm), stjax.arm_super_twisting(arm)
+    spec = fa.fold_spec(plant, ctrl)[0]
+
+    def n_eqns(fold):
+        view = fa._fold_arm(arm, fold, False)
+        jx = jax.make_jaxpr(lambda q, qd, t: fa._forward_dynamics(view, list(q), list(qd), list(t)))(
+            jnp.zeros((4, 8)), jnp.zeros((4, 8)), jnp.zeros((4, 8)))
+        return len(jx.jaxpr.eqns)
+
+    assert n_eqns(spec) < 0.75 * n_eqns(None)
+
+
+def test_monte_carlo_folds_only_what_stays_constant(arm):
+    """monte_carlo's engine options: the plant's part of the fold specification is dropped when plant_fn may move
+    its parameters; fold=False is kept."""
+    from stjax import montecarlo as mc
+
+    plant, ctrl = stjax.ManipulatorPlant(arm), stjax.arm_super_twisting(arm)
+    o = mc.engine_options("fast", plant, ctrl, None, {})
+    assert o["fold"][0] is not None and o["fold"][1] is not None
+    o = mc.engine_options("fast", plant, ctrl, lambda k, p: p, {})
+    assert o["fold"][0] is None and o["fold"][1] is not None
+    assert mc.engine_options("fast", plant, ctrl, None, {"fold": False})["fold"] is False
+    assert "fold" not in mc.engine_options("generic", plant, ctrl, None, {})

@@ -93,3 +93,11 @@ def test_monte_carlo_through_the_kernel(loop):
     assert a.backend == "pallas" and b.backend == "fast"
     for k in b.metrics:
         np.testing.assert_allclose(a.metrics[k], b.metrics[k], rtol=1e-9, atol=1e-12, err_msg=k)
+    # The kernel's tricks (on by default: the folded arm constants, the shared polynomial sincos, the run-time
+    # classic exponent -- the exponent is traced in the chunk function) against its plain fallbacks, plus the
+    # rsqrt pivots.
+    c = stjax.monte_carlo(plant, ctrl, task, cosine_family, 16, jax.random.PRNGKey(1), backend="pallas",
+                          interpret=True, block=16, sincos="lib", runtime_classic=False, fold=False,
+                          rsqrt=True, **opts)
+    for k in b.metrics:
+        np.testing.assert_allclose(c.metrics[k], a.metrics[k], rtol=1e-12, atol=1e-14, err_msg=k)
