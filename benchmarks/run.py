@@ -497,11 +497,16 @@ def _plan(quick: bool, gpu: bool):
     if gpu:
         # In order of importance: the run stops launching jobs at --deadline.
         return [
-            dict(kind="throughput", backend="jax-pallas", dtype="float32", batches=[2 ** 10, 2 ** 14, 2 ** 17, 2 ** 20],
-                 steps=200, flops=True, flops_batch=2 ** 10, stop_after_s=30, rep_budget_s=3),
-            dict(kind="throughput", backend="jax-pallas", dtype="float64", batches=[2 ** 14, 2 ** 20], steps=200,
-                 flops=True, flops_batch=2 ** 14, stop_after_s=30, rep_budget_s=3),
+            # (each batch size is a compile of 30-60 s: the target sizes first, the small batches later)
+            dict(kind="throughput", backend="jax-pallas", dtype="float32", batches=[2 ** 17, 2 ** 20],
+                 steps=200, flops=True, flops_batch=2 ** 17, stop_after_s=30, rep_budget_s=3),
+            dict(kind="throughput", backend="jax-pallas", dtype="float64", batches=[2 ** 20], steps=200,
+                 flops=True, flops_batch=2 ** 20, stop_after_s=30, rep_budget_s=3),
             dict(kind="fulltask", dtype="float32", n=1_000_000),
+            dict(kind="throughput", backend="jax-pallas", dtype="float32", batches=[2 ** 10, 2 ** 14],
+                 steps=200, stop_after_s=30, rep_budget_s=3),
+            dict(kind="throughput", backend="jax-pallas", dtype="float64", batches=[2 ** 14], steps=200,
+                 stop_after_s=30, rep_budget_s=3),
             dict(kind="throughput", backend="jax-fast", dtype="float32", batches=[2 ** 17, 2 ** 20], steps=200,
                  stop_after_s=30, rep_budget_s=3),
             dict(kind="grad", dtype="float32", batch=2 ** 14, steps=200, remat=20, rep_budget_s=3),

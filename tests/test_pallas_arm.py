@@ -101,3 +101,29 @@ def test_monte_carlo_through_the_kernel(loop):
                           rsqrt=True, **opts)
     for k in b.metrics:
         np.testing.assert_allclose(c.metrics[k], a.metrics[k], rtol=1e-12, atol=1e-14, err_msg=k)
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_kernel_lowers_to_triton(loop, dtype):
+    """The kernel as the GPU compiles it (not interpreted): lowered for CUDA from this CPU-only machine, with the
+    exponent traced (the run-time branch), the polynomial sincos and the folded arm. Catches primitives Triton
+    cannot lower (it has no round, for instance) without a GPU. A joint-space task: the paper's task solves its
+    inverse kinematics in a host callback, which cannot be lowered for another platform."""
+    plant, ctrl, _ = loop
+    task = stjax.tasks.SineJointTask(jnp.full(4, 0.3), jnp.full(4, 1.0), jnp.zeros(4), jnp.zeros(4))
+    dt_ = jnp.dtype(dtype)
+    cast = lambda t: jax.tree_util.tree_map(  # noqa: E731
+        lambda a: jnp.asarray(a, dt_) if jnp.issubdtype(jnp.result_type(a), jnp.floating) else a, t)
+    plant, task = cast(plant), cast(task)
+    dist = jax.eval_shape(lambda k: cast(jax.vmap(cosine_family)(jax.random.split(k, 16))), jax.random.PRNGKey(0))
+    ctrl_shape = jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(jnp.shape(a), dt_)
+                                        if hasattr(a, "dtype") and jnp.issubdtype(a.dtype, jnp.floating) else a,
+                                        cast(ctrl))
+    fold = stjax.fast_arm.fold_spec(plant, ctrl)
+
+    def f(c, d):
+        return stjax.simulate_batch(plant, c, task, d, backend="pallas", block=8, fold=fold, horizon=0.003,
+                                    dt=1e-3, x0=jnp.zeros(8, dt_), in_axes=(None, None, 0, None)).metrics
+
+    text = jax.jit(f).trace(ctrl_shape, dist).lower(lowering_platforms=("cuda",)).as_text()
+    assert "triton" in text.lower()
