@@ -340,7 +340,11 @@ def _materialize(tree, one):
     group (also never duplicated, no division; more fusions and slower), an identity ``lax.cond`` per group
     (copies; slower), finer cuts inside the Newton-Euler recursion per link (5.4-5.8e5 vs 6.2e5 rs/s), and cuts in
     the Cholesky solve (+1-2 %, within the noise; with the upper-triangle inertia below they changed XLA's fusion
-    so that one device's and four devices' trajectories were no longer bit-identical)."""
+    so that one device's and four devices' trajectories were no longer bit-identical). Since the arm's constants
+    are folded (``fold``), the link rotations and origins are cheap enough to recompute: the cuts after every link
+    of the kinematics were removed (measured, float64, 2 devices, batch 1024, interleaved: 1.2-1.3e6 -> 1.8-2.1e6
+    rs/s; 2.9-3.0e6 with the AVX-512 vector width); dropping also the inertia cut or the disturbance cut was
+    slower, the mass-matrix cut within the noise."""
     if one is None:
         return tree
     return jax.tree_util.tree_map(lambda a: a if isinstance(a, (int, float)) or jnp.ndim(a) == 0 else a / one, tree)
@@ -366,8 +370,6 @@ def _kinematics(arm, q, one=None, with_inertia=True, sincos="lib"):
             z.append((R[0][2], R[1][2], R[2][2]))
             o_new = _vadd(o[-1], _matvec(R, pl))
             R = _matmul(R, Rl)
-        if i > 0:
-            R, o_new = _materialize((R, o_new), one)
         Rs.append(R)
         o.append(o_new)
     k = _Kin()
