@@ -29,8 +29,9 @@ a run-time test of the classic exponent (no ``pow`` when it is -1/2 but traced) 
 1.76e6 realisation-steps/s on two forced host devices (float32: 2.26e6 -> 3.24e6); the plain versions stay behind
 ``sincos="lib"``, ``special_disturbance=False``, ``runtime_classic=False``. The XLA option
 ``xla_cpu_prefer_vector_width=512`` (AVX-512 code for the fusions) gave a further ~1.1-1.3x (2.24e6 / 4.1e6); nothing
-here depends on it, and :func:`stjax.monte_carlo` passes it by default on AVX-512 CPUs. All runs:
-docs/performance.md.
+here depends on it, and :func:`stjax.monte_carlo` passes it by default on AVX-512 CPUs. Folding the arm's exact zeros
+and ones (``fold``) let the fusion cuts after each link go (see :func:`_materialize`): 3.4e6 / 5.6e6 rs/s in
+float64 / float32 with that option in benchmarks/results/cpu.json. All runs: docs/performance.md.
 """
 
 from __future__ import annotations
