@@ -345,7 +345,7 @@ def _materialize(tree, one):
     are folded (``fold``), the link rotations and origins are cheap enough to recompute: the cuts after every link
     of the kinematics were removed (measured, float64, 2 devices, batch 1024, interleaved: 1.2-1.3e6 -> 1.8-2.1e6
     rs/s; 2.9-3.0e6 with the AVX-512 vector width); dropping also the inertia cut or the disturbance cut was
-    slower, the mass-matrix cut within the noise."""
+    slower, the sincos cut 2x slower, the mass-matrix and equivalent-control cuts within the noise."""
     if one is None:
         return tree
     return jax.tree_util.tree_map(lambda a: a if isinstance(a, (int, float)) or jnp.ndim(a) == 0 else a / one, tree)
