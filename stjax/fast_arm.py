@@ -274,8 +274,8 @@ def fold_spec(plant, controller, in_axes=(None, None, 0, None)):
 
 
 class _ArmView:
-    """An arm whose fields are object arrays of scalars (Python floats for folded constants, else what ``element``
-    gives for an entry), and ``alpha_cs``: each link twist's (cos, sin). What the scalar routines here index."""
+    """An arm whose fields are object arrays of scalars (Python floats for folded constants, else the entry's array
+    or in-kernel value), and ``alpha_cs``: each link twist's (cos, sin). What the scalar routines here index."""
 
     def __init__(self, fields, alpha_cs):
         for k in ARM_FIELDS:

@@ -91,10 +91,10 @@ def simulate_batch(plant, controller, task, disturbance=None, *, x0=None, in_axe
             ``"generic"``), ``"fast"`` (that path or a ``ValueError`` saying why not), ``"pallas"`` (the
             whole-loop kernel: forward only, no autodiff; ``interpret=True`` runs it on any back end) or
             ``"generic"`` (``vmap(simulate)``).
-        options: keyword options of :func:`stjax.simulate` (``horizon`` and ``dt`` required); options of one engine
-            only (the others ignore them): the fast path's ``remat``, ``unroll``, ``stage_loop``, ``materialize``,
-            ``sincos``, ``special_disturbance``, ``runtime_classic``; the kernel's ``block``, ``num_warps``,
-            ``interpret``.
+        options: keyword options of :func:`stjax.simulate` (``horizon`` and ``dt`` required); options of the
+            batch engines (``_ENGINE_OPTIONS``; an engine ignores the others' options): the fast path's ``remat``,
+            ``unroll``, ``stage_loop``, ``materialize``, ``special_disturbance``; the kernel's ``block``,
+            ``num_warps``, ``interpret``, ``rsqrt``; both take ``sincos``, ``runtime_classic`` and ``fold``.
 
     Returns:
         A :class:`stjax.Solution` with a leading batch axis on every field.

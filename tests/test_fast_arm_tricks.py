@@ -1,6 +1,7 @@
 """The fast path's optional tricks (stjax.fast_arm): the polynomial sincos against jnp.sin / jnp.cos, and the fast
 path with and without each trick (they must agree to rounding)."""
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -176,7 +177,7 @@ def test_fold_batched_plant_keeps_entries_that_differ(arm):
     com = jnp.stack([jnp.asarray(arm.com), jnp.asarray(arm.com).at[1, 1].set(0.004)])
     plant1 = stjax.ManipulatorPlant(arm)
     plants = jax.tree_util.tree_map(lambda a: jnp.stack([jnp.asarray(a)] * 2), plant1)
-    plants = eqx_tree_at(lambda p: p.arm.com, plants, com)
+    plants = eqx.tree_at(lambda p: p.arm.com, plants, com)
     ctrl = stjax.arm_super_twisting(arm)
     p, _ = fold_spec(plants, ctrl, (0, None, 0, None))
     folded_com = {j for j, _ in dict(p)["com"]}
@@ -188,12 +189,6 @@ def test_fold_batched_plant_keeps_entries_that_differ(arm):
     ref = stjax.simulate_batch(plants, ctrl, task, None, backend="generic", **kw)
     np.testing.assert_allclose(fast.final_state, ref.final_state, rtol=1e-12, atol=1e-13)
     assert float(jnp.max(jnp.abs(fast.final_state[0] - fast.final_state[1]))) > 1e-9  # the entry matters
-
-
-def eqx_tree_at(where, tree, value):
-    import equinox as eqx
-
-    return eqx.tree_at(where, tree, value)
 
 
 def test_fold_removes_work(arm):
