@@ -5,6 +5,7 @@ On a GPU the same kernel is compiled by Triton; benchmarks/pallas_probe.py check
 (results in benchmarks/results/). Kept short: 20 samples, 8-16 realisations, blocks of 8.
 """
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -93,14 +94,30 @@ def test_monte_carlo_through_the_kernel(loop):
     assert a.backend == "pallas" and b.backend == "fast"
     for k in b.metrics:
         np.testing.assert_allclose(a.metrics[k], b.metrics[k], rtol=1e-9, atol=1e-12, err_msg=k)
-    # The kernel's tricks (on by default: the folded arm constants, the shared polynomial sincos, the run-time
-    # classic exponent -- the exponent is traced in the chunk function) against its plain fallbacks, plus the
-    # rsqrt pivots.
+    # The kernel's tricks (on by default: the folded arm constants, the shared polynomial sincos, the exponent's
+    # form decided on the host -- sqrt/sign for -1/2) against its plain fallbacks (pow), plus the rsqrt pivots;
+    # and the run-time branch over the exponent's form (classic=None: the exponent is traced in the chunk function).
     c = stjax.monte_carlo(plant, ctrl, task, cosine_family, 16, jax.random.PRNGKey(1), backend="pallas",
-                          interpret=True, block=16, sincos="lib", runtime_classic=False, fold=False,
-                          rsqrt=True, **opts)
+                          interpret=True, block=16, sincos="lib", classic=False, fold=False, rsqrt=True, **opts)
+    d = stjax.monte_carlo(plant, ctrl, task, cosine_family, 16, jax.random.PRNGKey(1), backend="pallas",
+                          interpret=True, block=16, classic=None, **opts)
     for k in b.metrics:
         np.testing.assert_allclose(c.metrics[k], a.metrics[k], rtol=1e-12, atol=1e-14, err_msg=k)
+        np.testing.assert_array_equal(d.metrics[k], a.metrics[k], err_msg=k)
+
+
+def test_exponent_form_decided_on_the_host(loop):
+    """monte_carlo tells the kernel the exponent's form from the concrete controller (the chunk function traces
+    it); an explicit classic=True that contradicts a concrete exponent is refused."""
+    plant, ctrl, task = loop
+    assert mc.engine_options("pallas", plant, ctrl, None, {})["classic"] is True
+    other = eqx.tree_at(lambda c: c.reaching_law.lam, ctrl, -0.3)
+    assert mc.engine_options("pallas", plant, other, None, {})["classic"] is False
+    assert mc.engine_options("pallas", plant, other, None, {"classic": None})["classic"] is None
+    assert "classic" not in mc.engine_options("fast", plant, ctrl, None, {})
+    with pytest.raises(ValueError, match="classic=True but the reaching law's exponent"):
+        stjax.simulate_batch(plant, other, task, None, backend="pallas", interpret=True, classic=True, batch_size=2,
+                             horizon=0.002, dt=1e-3)
 
 
 @pytest.mark.parametrize("dtype", ["float32", "float64"])
