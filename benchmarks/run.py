@@ -1,4 +1,4 @@
-"""Throughput, compile time, memory, flops and gradient cost of the arm's super-twisting closed loop.
+"""Throughput, compile time, memory, flops and gradient cost of the arm's ST loop and the exoskeleton's ISTSMC loop.
 
     python -m benchmarks.run --json benchmarks/results/cpu.json [--quick] [--png PATH]
 
@@ -144,6 +144,33 @@ def cosine_family(key):
     return stjax.random_cosine_disturbance(key, 4)
 
 
+# The exoskeleton loop: the exo paper's ISTSMC (k1 = 40, k2 = 200, lam = -0.3, the Hurwitz surface c = (125, 75,
+# 15)) on the Table 1 plant, its case-4 sine reference, RK4 at dt = 1 ms with the controller sampled at Ts = 10 ms
+# (Table 1), and a random sum-of-sines disturbance on both channels per realisation.
+EXO_OPTS = dict(dt=1e-3, Ts=0.01, transient_s=4.0)
+
+
+def _setup_exo(dtype):
+    import jax
+
+    jax.config.update("jax_enable_x64", dtype == "float64")
+    import numpy as np
+
+    import stjax
+
+    plant = stjax.ExoskeletonPlant()
+    ctrl = stjax.exo_super_twisting()
+    task = stjax.SineJointTask(amplitude=np.deg2rad([-15.0, 20.0]), omega=np.full(2, 0.5), phase=np.zeros(2),
+                               offset=np.zeros(2))
+    return stjax, plant, ctrl, task
+
+
+def exo_family(key):
+    import stjax
+
+    return stjax.SumOfSinesExoDisturbance.sample(key)
+
+
 def _time_calls(fn, args, budget_s, max_reps=5):
     import jax
 
@@ -167,7 +194,13 @@ def job_throughput(job, base):
     import numpy as np
 
     dtype = job["dtype"]
-    stjax, arm, plant, ctrl, task = _setup(dtype)
+    exo = job.get("loop") == "exo"
+    if exo:
+        stjax, plant, ctrl, task = _setup_exo(dtype)
+        family, name = exo_family, "exo-istsmc-rk4"
+    else:
+        stjax, arm, plant, ctrl, task = _setup(dtype)
+        family, name = cosine_family, "arm-st-rk4"
     from stjax import montecarlo as mc
 
     backend = job["backend"]
@@ -175,7 +208,8 @@ def job_throughput(job, base):
     if backend == "mjx":
         plant = stjax.MJXManipulatorPlant.from_arm(arm)
     steps = job["steps"]
-    opts = dict(horizon=round(steps * 1e-3, 9), dt=1e-3)
+    opts = dict(EXO_OPTS) if exo else dict(dt=1e-3)
+    opts["horizon"] = round(steps * 1e-3, 9)
     if engine == "fast":
         opts["stage_loop"] = job.get("stage_loop", True)
         opts["materialize"] = job.get("materialize", True)
@@ -187,7 +221,7 @@ def job_throughput(job, base):
     if "fold" in job:
         opts["fold"] = job["fold"]
     opts = mc.engine_options(engine, plant, ctrl, None, opts)  # as monte_carlo: the fold specification
-    spec = mc._Spec(cosine_family, None, None, tuple(sorted(opts.items())), engine)
+    spec = mc._Spec(family, None, None, tuple(sorted(opts.items())), engine)
     devices = jax.devices()[: job.get("devices", 1)]
     mesh = mc.batch_mesh(devices)
     sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
@@ -213,9 +247,10 @@ def job_throughput(job, base):
         n_failed = int(np.sum(np.asarray(out[1]) != 0))
         if flops_per_rs is None and job.get("flops") and B >= job.get("flops_batch", 256) and not flops_tried:
             flops_tried = True
-            flops_per_rs = _flops_per_realisation_step(stjax, mc, plant, ctrl, task, engine, opts, B, dtype)
+            flops_per_rs = (_exo_ops_per_realisation_step(stjax, plant, ctrl, task) if exo else
+                            _flops_per_realisation_step(stjax, mc, plant, ctrl, task, engine, opts, B, dtype))
         rs = B * steps / best
-        rec = dict(base, name="arm-st-rk4", backend=backend, engine=engine, dtype=dtype, batch=B, steps=steps,
+        rec = dict(base, name=name, backend=backend, engine=engine, dtype=dtype, batch=B, steps=steps,
                    compiler_options=xla_opts,
                    n_devices=len(devices), realisation_steps_per_s=rs, best_s=best, median_s=median, reps=reps,
                    compile_s=compile_s, n_failed=n_failed, xla_memory_bytes=mc._memory_bytes(compiled),
@@ -276,6 +311,45 @@ _ARITH = {"add", "sub", "mul", "div", "neg", "max", "min", "abs", "sign", "selec
 _TRANSCENDENTAL = {"sin", "cos", "sqrt", "rsqrt", "pow", "exp", "log", "tan", "atan2", "tanh", "logistic", "exp2"}
 
 
+def _exo_ops_per_realisation_step(stjax, plant, ctrl, task):
+    """Operations per realisation-step of the exo loop (general engine), counted from the jaxpr of one
+    realisation's :func:`stjax.simulate`, as the difference between horizons of 40 and 20 ms (so the set-up is
+    excluded): element-wise arithmetic and transcendentals, and the linear algebra of the 2x2 solves (dot products
+    2 m n k, LU 2/3 n^3, triangular solves n^2 per right-hand side). XLA's cost analysis counts a loop's body once
+    whatever its trip count, and this loop nests the plant's RK4 steps in the controller's samples."""
+    import jax
+
+    d = exo_family(jax.random.PRNGKey(0))
+
+    def ops(h):
+        jaxpr = jax.make_jaxpr(lambda d: stjax.simulate(plant, ctrl, task, d, horizon=h, **EXO_OPTS).metrics)(d)
+        return sum(_count_ops(jaxpr.jaxpr))
+
+    return (ops(0.04) - ops(0.02)) / 20
+
+
+_LINALG = {"dot_general", "lu", "triangular_solve", "reduce_sum", "add_any"}
+
+
+def _linalg_ops(e, out_size):
+    import numpy as np
+
+    name = e.primitive.name
+    if name == "dot_general":
+        (lc, _), _ = e.params["dimension_numbers"]
+        k = float(np.prod([e.invars[0].aval.shape[i] for i in lc]))
+        return 2.0 * out_size * k
+    if name == "lu":
+        n = e.invars[0].aval.shape[-1]
+        return 2.0 / 3.0 * n ** 3 * float(np.prod(e.invars[0].aval.shape[:-2]))
+    if name == "triangular_solve":
+        a, b = e.invars[0].aval.shape, e.invars[1].aval.shape
+        return float(a[-1]) * float(np.prod(b))
+    if name == "reduce_sum":
+        return float(np.prod(e.invars[0].aval.shape))
+    return out_size  # add_any
+
+
 def _count_ops(jaxpr, mult=1.0):
     """Element-wise arithmetic and transcendental operations of a jaxpr, inner jaxprs included, scans counted
     ``length`` times (the kernel's loops are scans: fori_loop with static bounds)."""
@@ -287,8 +361,14 @@ def _count_ops(jaxpr, mult=1.0):
         size = sum(float(np.prod(v.aval.shape)) for v in e.outvars if hasattr(v.aval, "shape"))
         if e.primitive.name in _ARITH:
             arith += mult * size
+        elif e.primitive.name in _LINALG:
+            arith += mult * _linalg_ops(e, size)
         elif e.primitive.name in _TRANSCENDENTAL:
             trans += mult * size
+        if e.primitive.name == "custom_linear_solve":  # only its forward solve runs (not the matvec, transposes)
+            a, t = _count_ops(e.params["jaxprs"].solve.jaxpr, mult)
+            arith, trans = arith + a, trans + t
+            continue
         if e.primitive.name == "cond":  # a uniform branch: count the costlier one (an upper bound)
             counts = [_count_ops(b.jaxpr, mult) for b in e.params["branches"]]
             a, t = max(counts, key=lambda c: c[0] + c[1])
@@ -388,24 +468,34 @@ def job_grad(job, base):
     import numpy as np
 
     dtype = job["dtype"]
-    stjax, arm, plant, ctrl, task = _setup(dtype)
+    exo = job.get("loop") == "exo"
+    if exo:  # (k1, k2, lam) of the exo ISTSMC, general engine
+        stjax, plant, ctrl, task = _setup_exo(dtype)
+        family, rec_name, sim_opts, p0 = exo_family, "exo-istsmc-rk4-grad-iae", dict(EXO_OPTS), [40.0, 200.0, -0.3]
+    else:  # (k1, k2, slope) of the arm ST
+        stjax, arm, plant, ctrl, task = _setup(dtype)
+        family, rec_name, sim_opts, p0 = cosine_family, "arm-st-rk4-grad-iae", dict(dt=1e-3), [63.0, 1980.0, 2.9]
     from stjax import montecarlo as mc
 
     B, steps, remat = job["batch"], job["steps"], job.get("remat", 20)
     keys = jax.random.split(jax.random.PRNGKey(0), B)
-    dist = jax.vmap(cosine_family)(keys)
+    dist = jax.vmap(family)(keys)
     x0 = mc.default_initial_state(plant, task)
     width = job.get("smooth_width", 0.05)
-    engine = job.get("engine", "fast")
+    engine = "generic" if exo else job.get("engine", "fast")
 
     def objective(p, remat_blocks=None):
-        c = stjax.arm_super_twisting(arm, k1=p[0], k2=p[1], slope=p[2], smooth_width=jnp.asarray(width, p.dtype))
+        w = jnp.asarray(width, p.dtype)
+        if exo:
+            c = stjax.exo_super_twisting(k1=p[0], k2=p[1], lam=p[2], smooth_width=w)
+        else:
+            c = stjax.arm_super_twisting(arm, k1=p[0], k2=p[1], slope=p[2], smooth_width=w)
         extra = {} if engine == "generic" else dict(remat=remat_blocks)
-        sol = stjax.simulate_batch(plant, c, task, dist, x0=x0, horizon=steps * 1e-3, dt=1e-3, backend=engine,
+        sol = stjax.simulate_batch(plant, c, task, dist, x0=x0, horizon=steps * 1e-3, backend=engine, **sim_opts,
                                    **extra)
         return jnp.mean(jnp.sum(sol.metrics["iae_integral"], axis=-1))
 
-    p0 = jnp.asarray([63.0, 1980.0, 2.9])
+    p0 = jnp.asarray(p0)
     variants = {
         "forward": jax.jit(lambda p: objective(p)),
         "jacfwd": jax.jit(jax.jacfwd(lambda p: objective(p))),
@@ -421,7 +511,7 @@ def job_grad(job, base):
                          xla_memory_bytes=mc._memory_bytes(c))
     g_fwd, g_rev = np.asarray(res["jacfwd"]["value"]), np.asarray(res["grad"]["value"])
     for name in ("jacfwd", "grad"):
-        rec = dict(base, name="arm-st-rk4-grad-iae", backend="jax", engine=engine, dtype=dtype, batch=B,
+        rec = dict(base, name=rec_name, backend="jax", engine=engine, dtype=dtype, batch=B,
                    steps=steps, mode=name, n_devices=1,
                    realisation_steps_per_s=B * steps / res[name]["best_s"],
                    seconds=res[name]["best_s"], compile_s=res[name]["compile_s"],
@@ -493,6 +583,8 @@ def _plan(quick: bool, gpu: bool):
             dict(kind="throughput", backend="jax", dtype="float64", batches=[1024], steps=100, stop_after_s=30),
             dict(kind="numpy", backend="numpy-loop", dtype="float64", batch=1, steps=200),
             dict(kind="numpy", backend="pinocchio-loop", dtype="float64", batch=8, steps=200),
+            dict(kind="throughput", loop="exo", backend="jax", dtype="float64", batches=[1024], steps=100,
+                 stop_after_s=15),
         ]
     if gpu:
         # In order of importance: the run stops launching jobs at --deadline.
@@ -518,6 +610,11 @@ def _plan(quick: bool, gpu: bool):
                  stop_after_s=20, rep_budget_s=3),
             dict(kind="throughput", backend="jax-fast", dtype="float32", batches=[2 ** 14, 2 ** 20], steps=200,
                  materialize=False, stop_after_s=30, rep_budget_s=3, timeout=150),
+            dict(kind="throughput", loop="exo", backend="jax", dtype="float32", batches=[2 ** 14, 2 ** 17],
+                 steps=200, flops=True, flops_batch=2 ** 14, stop_after_s=20, rep_budget_s=3),
+            dict(kind="throughput", loop="exo", backend="jax", dtype="float64", batches=[2 ** 14, 2 ** 17],
+                 steps=200, stop_after_s=20, rep_budget_s=3),
+            dict(kind="grad", loop="exo", dtype="float32", batch=2 ** 14, steps=200, rep_budget_s=3),
         ]
     return [
         dict(kind="throughput", backend="jax-fast", dtype="float64", batches=[1, 16, 256, 1024, 4096, 16384],
@@ -543,6 +640,13 @@ def _plan(quick: bool, gpu: bool):
         dict(kind="throughput", backend="jax", dtype="float32", batches=[1024], steps=200, stop_after_s=15),
         dict(kind="grad", dtype="float64", batch=256, steps=200, remat=20),
         dict(kind="throughput", backend="mjx", dtype="float64", batches=[64], steps=100),
+        # The exoskeleton's ISTSMC loop (general engine), its gradient and its NumPy loop.
+        dict(kind="throughput", loop="exo", backend="jax", dtype="float64", batches=[1, 256, 1024, 4096],
+             steps=200, flops=True, flops_batch=256, stop_after_s=15),
+        dict(kind="throughput", loop="exo", backend="jax", dtype="float32", batches=[1024], steps=200,
+             stop_after_s=15),
+        dict(kind="throughput", loop="exo", backend="jax", dtype="float64", batches=[1024], steps=200, devices=2),
+        dict(kind="grad", loop="exo", dtype="float64", batch=256, steps=200),
     ]
 
 
@@ -575,30 +679,38 @@ def _run_child(job, command, timeout):
     return recs
 
 
+_LOOPS = {"arm-st-rk4": "arm super-twisting closed loop, RK4, dt = 1 ms",
+          "exo-istsmc-rk4": "exoskeleton ISTSMC loop, RK4, dt = 1 ms, Ts = 10 ms"}
+
+
 def plot(records, path):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(8, 5.5))
-    series = {}
-    for r in records:
-        if r.get("name") != "arm-st-rk4" or "realisation_steps_per_s" not in r:
-            continue
-        lab = f"{r['backend']} {r['dtype']}" + (f" x{r['n_devices']} dev" if r.get("n_devices", 1) > 1 else "")
-        series.setdefault(lab, []).append((r["batch"], r["realisation_steps_per_s"]))
-    for lab, pts in sorted(series.items()):
-        pts.sort()
-        b, v = zip(*pts)
-        style = "--" if lab.startswith("numpy") else "-"
-        ax.loglog(b, v, style, marker="o", label=lab)
+    loops = [k for k in _LOOPS if any(r.get("name") == k and "realisation_steps_per_s" in r for r in records)]
+    loops = loops or ["arm-st-rk4"]
+    fig, axes = plt.subplots(1, len(loops), figsize=(8 * len(loops), 5.5), squeeze=False)
     dev = next((r.get("device") for r in records if r.get("device")), "")
-    ax.set_xlabel("batch (realisations per call)")
-    ax.set_ylabel("realisation-steps / s")
-    ax.set_title(f"arm super-twisting closed loop, RK4, dt = 1 ms\n{dev}")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
+    for ax, loop in zip(axes[0], loops):
+        series = {}
+        for r in records:
+            if r.get("name") != loop or "realisation_steps_per_s" not in r:
+                continue
+            lab = f"{r['backend']} {r['dtype']}" + (f" x{r['n_devices']} dev" if r.get("n_devices", 1) > 1 else "")
+            series.setdefault(lab, []).append((r["batch"], r["realisation_steps_per_s"]))
+        for lab, pts in sorted(series.items()):
+            pts.sort()
+            b, v = zip(*pts)
+            style = "--" if lab.startswith(("numpy", "pinocchio")) else "-"
+            ax.loglog(b, v, style, marker="o", label=lab)
+        ax.set_xlabel("batch (realisations per call)")
+        ax.set_ylabel("realisation-steps / s")
+        ax.set_title(f"{_LOOPS[loop]}\n{dev}")
+        ax.grid(True, which="both", alpha=0.3)
+        if series:
+            ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -511,11 +511,24 @@ def fast_arm_supported(plant, controller, *, controller_mode="sampled", integrat
     return True, ""
 
 
-def _classic_exponent(controller):
-    """True if the reaching-law exponent is concretely -1/2 (classic super-twisting): then the signed powers are
-    ``sqrt`` and ``sign`` and need no ``pow``. Decided before tracing, so it is static."""
+def static_exponent(controller):
+    """``True``/``False``: the reaching-law exponent is concretely -1/2 for every joint / is concrete and is not;
+    ``None``: it is not concrete (traced). What :func:`stjax.monte_carlo` passes to the batch engines as
+    ``classic``."""
     lam = _concrete(controller.reaching_law.lam)
-    return lam is not None and bool(np.all(lam == -0.5))
+    return None if lam is None else bool(np.all(lam == -0.5))
+
+
+def resolve_classic(name, classic, controller, runtime_classic):
+    """The engines' ``classic`` option -> ``(classic, runtime_classic)``: the exponent's form compiled (``True``:
+    sqrt/sign only) and whether a run-time branch decides it (only when nothing is known before tracing)."""
+    known = static_exponent(controller)
+    if classic is None:
+        return bool(known), bool(runtime_classic) and known is None
+    if classic and known is False:
+        raise ValueError(f"{name}: classic=True but the reaching law's exponent `lam` is not -1/2 for every joint; "
+                         "pass classic=None (decide from `lam`) or False.")
+    return bool(classic), False
 
 
 def _to_minor(tree, batched):
@@ -560,19 +573,22 @@ def _st_powers(sl, lam, width, classic, cb):
     return s1s, s2s
 
 
-@functools.partial(jax.custom_jvp, nondiff_argnums=(3,))
-def _st_powers_rt(sl, lam, width, cb):
-    """:func:`_st_powers` with the classic test at run time: one ``lax.cond`` per step instead of ``2 n`` ``pow``
-    per realisation when the exponent is traced (as in the Monte Carlo chunk function) but is -1/2. Derivatives
-    (also w.r.t. ``lam``) are those of the ``pow`` form."""
+@functools.partial(jax.custom_jvp, nondiff_argnums=(3, 4))
+def _st_powers_rt(sl, lam, width, cb, known=False):
+    """:func:`_st_powers` without ``pow`` for an exponent that is traced (as in the Monte Carlo chunk function) but
+    is -1/2: tested at run time (one ``lax.cond`` per step instead of ``2 n`` ``pow`` per realisation), or, with
+    ``known``, vouched for by the caller (only the sqrt/sign form is compiled). Derivatives (also w.r.t. ``lam``)
+    are those of the ``pow`` form."""
+    if known:
+        return _st_powers(sl, lam, width, True, cb)
     return jax.lax.cond(jnp.all(lam == -0.5), lambda *a: _st_powers(*a, True, cb),
                         lambda *a: _st_powers(*a, False, cb), sl, lam, width)
 
 
 @_st_powers_rt.defjvp
-def _st_powers_rt_jvp(cb, primals, tangents):
+def _st_powers_rt_jvp(cb, known, primals, tangents):
     _, t_out = jax.jvp(lambda *a: _st_powers(*a, False, cb), primals, tangents)
-    return _st_powers_rt(*primals, cb), t_out
+    return _st_powers_rt(*primals, cb, known), t_out
 
 
 def _batch_setup(name, plant, controller, disturbance, x0, in_axes, batch_size, dtype, **cfg_options):
@@ -604,7 +620,7 @@ def simulate_arm_st_soa(plant, controller, task, disturbance, *, x0=None, in_axe
                         batch_size=None, horizon, dt, Ts=None, integrator="rk4", transient_s=5.0, sigma_tol=1e-3,
                         state_bound=1e3, t0=0.0, remat=None, unroll=1, stage_loop=True,
                         materialize=True, dtype=None, sincos="poly", special_disturbance=True,
-                        runtime_classic=True, fold=True) -> _sim.Solution:
+                        runtime_classic=True, fold=True, classic=None) -> _sim.Solution:
     """A batch of arm super-twisting closed loops, batch-minor; returns a batch-major :class:`stjax.Solution` as
     ``jax.vmap(stjax.simulate, in_axes=...)`` would (metrics, status, fail_time, final_state, final_cstate).
 
@@ -632,6 +648,11 @@ def simulate_arm_st_soa(plant, controller, task, disturbance, *, x0=None, in_axe
             or a :func:`fold_spec` computed beforehand (what :func:`stjax.monte_carlo` passes, since inside its
             compiled chunk function the parameters are traced). Exact for finite values; twists of +-pi/2 use
             cos = 0 exactly instead of cos(fl(pi/2)) = 6e-17.
+        classic: whether the reaching-law exponent is -1/2, decided before tracing (what :func:`stjax.monte_carlo`
+            passes): ``True`` compiles only the ``sqrt``/``sign`` powers (no run-time branch; derivatives still of
+            the ``pow`` form, so also w.r.t. ``lam``; a ``ValueError`` if the exponent is concrete and not -1/2,
+            with a traced one the caller vouches for it), ``False`` only the ``pow`` form, ``None`` (default) from
+            the exponent's value if concrete, else by ``runtime_classic``.
         Other options as for :func:`stjax.simulate`.
     """
     ok, why = fast_arm_supported(plant, controller, integrator=integrator)
@@ -642,8 +663,9 @@ def simulate_arm_st_soa(plant, controller, task, disturbance, *, x0=None, in_axe
         Ts=Ts, integrator=integrator, transient_s=transient_s, sigma_tol=sigma_tol, state_bound=state_bound, t0=t0)
     if sincos not in ("poly", "lib"):
         raise ValueError(f"simulate_arm_st_soa: `sincos` must be 'poly' or 'lib', got {sincos!r}.")
+    classic, runtime_classic = resolve_classic("simulate_arm_st_soa", classic, controller, runtime_classic)
     tricks = (sincos, bool(special_disturbance), bool(runtime_classic))
-    return _soa_jit(plant, controller, task, disturbance, x0, in_axes, B, cfg, _classic_exponent(controller),
+    return _soa_jit(plant, controller, task, disturbance, x0, in_axes, B, cfg, "known" if classic else False,
                     remat, unroll, bool(stage_loop), bool(materialize), dtype, tricks,
                     resolve_fold(fold, plant, controller, in_axes))
 
@@ -718,7 +740,9 @@ def _soa_core(plant, controller, task, disturbance, x0, in_axes, B, cfg, classic
     x0m = x0m.astype(dtype)
 
     def reach_all(zl, sigma):
-        if classic or not runtime_classic:
+        if classic == "known":
+            s1s, s2s = _st_powers_rt(list(sigma), lam, width, cb, True)
+        elif classic or not runtime_classic:
             s1s, s2s = _st_powers(list(sigma), lam, width, classic, cb)
         else:
             s1s, s2s = _st_powers_rt(list(sigma), lam, width, cb)

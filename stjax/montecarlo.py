@@ -52,8 +52,8 @@ import numpy as np
 
 from .fast_arm import fast_arm_supported, simulate_arm_st_soa
 from .fast_arm import fold_spec as _fold_spec
+from .fast_arm import static_exponent as _static_exponent
 from .pallas_arm import pallas_arm_supported, simulate_arm_st_pallas
-from .pallas_arm import static_exponent as _static_exponent
 from .simulate import STATUS_NAMES, Solution, default_initial_state, simulate, summarize
 
 __all__ = [
@@ -95,7 +95,7 @@ def simulate_batch(plant, controller, task, disturbance=None, *, x0=None, in_axe
         options: keyword options of :func:`stjax.simulate` (``horizon`` and ``dt`` required); options of the
             batch engines (``_ENGINE_OPTIONS``; an engine ignores the others' options): the fast path's ``remat``,
             ``unroll``, ``stage_loop``, ``materialize``, ``special_disturbance``; the kernel's ``block``,
-            ``num_warps``, ``interpret``, ``rsqrt``, ``classic``; both take ``sincos``, ``runtime_classic`` and ``fold``.
+            ``num_warps``, ``interpret``, ``rsqrt``; both take ``sincos``, ``runtime_classic``, ``classic``, ``fold``.
 
     Returns:
         A :class:`stjax.Solution` with a leading batch axis on every field.
@@ -124,7 +124,7 @@ def simulate_batch(plant, controller, task, disturbance=None, *, x0=None, in_axe
 # Options that only one engine takes (the others drop them).
 _ENGINE_OPTIONS = {
     "fast": ("remat", "unroll", "stage_loop", "materialize", "sincos", "special_disturbance", "runtime_classic",
-             "fold"),
+             "fold", "classic"),
     "pallas": ("block", "num_warps", "interpret", "sincos", "runtime_classic", "fold", "rsqrt", "classic"),
     "generic": (),
 }
@@ -135,12 +135,12 @@ def engine_options(engine, plant, controller, plant_fn, opts) -> dict:
     """``opts`` plus what the chunk function's engine needs to know of the concrete values before they are traced:
     the fast path's and the kernel's fold specification (:func:`stjax.fast_arm.fold_spec`; the plant's part only
     without ``plant_fn``, whose realisations may move any parameter off zero), unless ``opts`` sets ``fold``; and
-    for the kernel, whether the reaching-law exponent is -1/2 (``classic``), unless ``opts`` sets it."""
+    whether the reaching-law exponent is -1/2 (``classic``), unless ``opts`` sets it."""
     opts = dict(opts)
     if engine in ("fast", "pallas") and opts.get("fold", True) is True:
         opts["fold"] = _fold_spec(None if plant_fn is not None else plant, controller)
-    if engine == "pallas" and "classic" not in opts:
-        # The kernel (forward only) compiles one exponent form instead of a run-time branch over both.
+    if engine in ("fast", "pallas") and "classic" not in opts:
+        # One form of the signed powers compiled instead of a run-time branch over both.
         opts["classic"] = _static_exponent(controller)
     return opts
 

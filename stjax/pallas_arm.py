@@ -35,7 +35,7 @@ from .tasks import time_derivatives
 
 _sim = importlib.import_module("stjax.simulate")
 
-__all__ = ["pallas_arm_supported", "simulate_arm_st_pallas", "static_exponent"]
+__all__ = ["pallas_arm_supported", "simulate_arm_st_pallas"]
 
 _ARM_FIELDS = _fa.ARM_FIELDS
 _DIST_FIELDS = ("amplitude", "omega", "q_gain", "qd_gain", "phase")
@@ -99,8 +99,9 @@ def simulate_arm_st_pallas(plant, controller, task, disturbance, *, x0=None, in_
             is -1/2 and then use ``sqrt``/``sign`` instead of ``pow`` (one uniform branch per step).
         fold: as for :func:`stjax.fast_arm.simulate_arm_st_soa` (the arms' exact zeros and ones folded).
         rsqrt: the Cholesky solve's inverse pivots by ``rsqrt`` instead of ``1 / sqrt`` (one operation, not two).
-        classic: whether the reaching-law exponent is -1/2, decided before tracing (:func:`static_exponent`, which
-            :func:`stjax.monte_carlo` evaluates on the concrete controller): ``True`` compiles only the
+        classic: whether the reaching-law exponent is -1/2, decided before tracing
+            (:func:`stjax.fast_arm.static_exponent` of the concrete controller is what :func:`stjax.monte_carlo`
+            passes): ``True`` compiles only the
             ``sqrt``/``sign`` powers (no run-time branch; a ``ValueError`` if the exponent is concrete and not
             -1/2; with a traced exponent the caller vouches for it), ``False`` only the ``pow`` powers (right for any
             exponent), ``None`` (default) from the exponent's value if concrete, else by ``runtime_classic``.
@@ -118,25 +119,12 @@ def simulate_arm_st_pallas(plant, controller, task, disturbance, *, x0=None, in_
         dt=dt, Ts=Ts, integrator=integrator, transient_s=transient_s, sigma_tol=sigma_tol, state_bound=state_bound,
         t0=t0)
     same_kin = _same_kinematics(plant.arm, controller.surface.nominal) and in_axes[1] is None
-    known = static_exponent(controller)
-    if classic is None:
-        classic = bool(known)
-    else:
-        if classic and known is False:
-            raise ValueError("simulate_arm_st_pallas: classic=True but the reaching law's exponent `lam` is not -1/2 "
-                             "for every joint; pass classic=None (decide from `lam`) or False.")
-        runtime_classic = False  # decided before tracing: no run-time branch
+    classic, runtime_classic = _fa.resolve_classic("simulate_arm_st_pallas", classic, controller, runtime_classic)
     return _pallas_jit(plant, controller, task, disturbance, x0, tuple(in_axes), B, cfg,
                        bool(classic), same_kin, int(block), int(num_warps), bool(interpret),
-                       jnp.dtype(dtype), ("poly-floor" if sincos == "poly" else "lib", bool(runtime_classic), bool(rsqrt)),
+                       jnp.dtype(dtype),
+                       ("poly-floor" if sincos == "poly" else "lib", bool(runtime_classic), bool(rsqrt)),
                        _fa.resolve_fold(fold, plant, controller, in_axes))
-
-
-def static_exponent(controller):
-    """``True``/``False``: the reaching-law exponent is concretely -1/2 for every joint / is concrete and is not;
-    ``None``: it is not concrete (traced). What :func:`stjax.monte_carlo` passes to the kernel as ``classic``."""
-    lam = _fa._concrete(controller.reaching_law.lam)
-    return None if lam is None else bool(np.all(lam == -0.5))
 
 
 def _same_kinematics(arm, nom):

@@ -114,7 +114,8 @@ def test_exponent_form_decided_on_the_host(loop):
     other = eqx.tree_at(lambda c: c.reaching_law.lam, ctrl, -0.3)
     assert mc.engine_options("pallas", plant, other, None, {})["classic"] is False
     assert mc.engine_options("pallas", plant, other, None, {"classic": None})["classic"] is None
-    assert "classic" not in mc.engine_options("fast", plant, ctrl, None, {})
+    assert mc.engine_options("fast", plant, ctrl, None, {})["classic"] is True
+    assert "classic" not in mc.engine_options("generic", plant, ctrl, None, {})
     with pytest.raises(ValueError, match="classic=True but the reaching law's exponent"):
         stjax.simulate_batch(plant, other, task, None, backend="pallas", interpret=True, classic=True, batch_size=2,
                              horizon=0.002, dt=1e-3)
