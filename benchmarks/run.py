@@ -421,6 +421,8 @@ def job_numpy(job, base):
 
     from . import numpy_loop as nl
 
+    if job.get("loop") == "exo":
+        return _job_numpy_exo(job, base)
     backend = job.get("backend", "numpy-loop")
     if backend == "pinocchio-loop":
         try:
@@ -454,6 +456,39 @@ def job_numpy(job, base):
     err_state = float(np.max(np.abs(np.asarray(sol.final_state) - xf)))
     err_iae = float(np.max(np.abs(np.asarray(sol.metrics["iae_sum"]) - iae) / np.abs(iae)))
     _emit(dict(base, name="arm-st-rk4", backend=backend, engine=backend.split("-")[0], dtype="float64", batch=B,
+               steps=steps, n_devices=1, realisation_steps_per_s=B * steps / dt_s, best_s=dt_s, compile_s=0.0,
+               agreement_with_jax=dict(max_abs_final_state=err_state, max_rel_iae_sum=err_iae),
+               load_before=load0, load_after=_load(), **_peak_memory()))
+
+
+def _job_numpy_exo(job, base):
+    """The exo ISTSMC loop in plain NumPy (benchmarks/numpy_exo_loop.py), checked against stjax on the same
+    realisations."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from stjax import montecarlo as mc
+
+    from . import numpy_exo_loop as ne
+
+    stjax, plant, ctrl, task = _setup_exo("float64")
+    steps, B = job["steps"], job["batch"]
+    n_sub = round(EXO_OPTS["Ts"] / EXO_OPTS["dt"])
+    dist = jax.vmap(exo_family)(jax.random.split(jax.random.PRNGKey(0), B))
+    x0 = np.asarray(mc.default_initial_state(plant, task))
+    x0s = np.tile(x0 + np.r_[0.02, -0.03, np.zeros(6)], (B, 1))  # off the reference, as the arm's loop
+    refs = ne.reference_table(task, steps // n_sub, EXO_OPTS["Ts"])
+    load0 = _load()
+    t0 = time.perf_counter()
+    xf, zf, iae = ne.simulate_batch(ne.params_to_numpy(plant.params), refs, ne.disturbance_to_numpy(dist), x0s,
+                                    dt=EXO_OPTS["dt"], Ts=EXO_OPTS["Ts"])
+    dt_s = time.perf_counter() - t0
+    sol = stjax.simulate_batch(plant, ctrl, task, dist, x0=jnp.asarray(x0s), in_axes=(None, None, 0, 0),
+                               horizon=round(steps * EXO_OPTS["dt"], 9), backend="generic", **EXO_OPTS)
+    err_state = float(np.max(np.abs(np.asarray(sol.final_state) - xf)))
+    err_iae = float(np.max(np.abs(np.asarray(sol.metrics["iae_sum"]) - iae) / np.abs(iae)))
+    _emit(dict(base, name="exo-istsmc-rk4", backend="numpy-loop", engine="numpy", dtype="float64", batch=B,
                steps=steps, n_devices=1, realisation_steps_per_s=B * steps / dt_s, best_s=dt_s, compile_s=0.0,
                agreement_with_jax=dict(max_abs_final_state=err_state, max_rel_iae_sum=err_iae),
                load_before=load0, load_after=_load(), **_peak_memory()))
@@ -585,6 +620,7 @@ def _plan(quick: bool, gpu: bool):
             dict(kind="numpy", backend="pinocchio-loop", dtype="float64", batch=8, steps=200),
             dict(kind="throughput", loop="exo", backend="jax", dtype="float64", batches=[1024], steps=100,
                  stop_after_s=15),
+            dict(kind="numpy", loop="exo", backend="numpy-loop", dtype="float64", batch=1, steps=500),
         ]
     if gpu:
         # In order of importance: the run stops launching jobs at --deadline.
@@ -647,6 +683,7 @@ def _plan(quick: bool, gpu: bool):
              stop_after_s=15),
         dict(kind="throughput", loop="exo", backend="jax", dtype="float64", batches=[1024], steps=200, devices=2),
         dict(kind="grad", loop="exo", dtype="float64", batch=256, steps=200),
+        dict(kind="numpy", loop="exo", backend="numpy-loop", dtype="float64", batch=2, steps=1000),
     ]
 
 
