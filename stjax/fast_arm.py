@@ -519,6 +519,32 @@ def static_exponent(controller):
     return None if lam is None else bool(np.all(lam == -0.5))
 
 
+def same_arm(plant, controller, in_axes=(None, None, 0, None)):
+    """``True``/``False``: the plant's arm and the controller's nominal model are concretely equal in every
+    parameter (and neither is batched) / are not; ``None``: not concrete (traced)."""
+    if in_axes[0] is not None or in_axes[1] is not None:
+        return False
+    for k in ARM_FIELDS:
+        a, b = _concrete(getattr(plant.arm, k)), _concrete(getattr(controller.surface.nominal, k))
+        if a is None or b is None:
+            return None
+        if a.shape != b.shape or not np.array_equal(a, b):
+            return False
+    return True
+
+
+def resolve_same_arm(name, option, plant, controller, in_axes):
+    """The ``same_arm`` option -> a static bool (``None``: from the concrete values; ``True`` checked where it
+    can be)."""
+    known = same_arm(plant, controller, in_axes)
+    if option is None:
+        return bool(known)
+    if option and known is False:
+        raise ValueError(f"{name}: same_arm=True but the plant's arm and the controller's model differ (or one is "
+                         "batched); pass same_arm=None (decide from the values) or False.")
+    return bool(option)
+
+
 def resolve_classic(name, classic, controller, runtime_classic):
     """The engines' ``classic`` option -> ``(classic, runtime_classic)``: the exponent's form compiled (``True``:
     sqrt/sign only) and whether a run-time branch decides it (only when nothing is known before tracing)."""

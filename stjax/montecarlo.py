@@ -52,6 +52,7 @@ import numpy as np
 
 from .fast_arm import fast_arm_supported, simulate_arm_st_soa
 from .fast_arm import fold_spec as _fold_spec
+from .fast_arm import same_arm as _same_arm
 from .fast_arm import static_exponent as _static_exponent
 from .pallas_arm import pallas_arm_supported, simulate_arm_st_pallas
 from .simulate import STATUS_NAMES, Solution, default_initial_state, simulate, summarize
@@ -95,7 +96,8 @@ def simulate_batch(plant, controller, task, disturbance=None, *, x0=None, in_axe
         options: keyword options of :func:`stjax.simulate` (``horizon`` and ``dt`` required); options of the
             batch engines (``_ENGINE_OPTIONS``; an engine ignores the others' options): the fast path's ``remat``,
             ``unroll``, ``stage_loop``, ``materialize``, ``special_disturbance``; the kernel's ``block``,
-            ``num_warps``, ``interpret``, ``rsqrt``; both take ``sincos``, ``runtime_classic``, ``classic``, ``fold``.
+            ``num_warps``, ``interpret``, ``rsqrt``, ``same_arm``; both take ``sincos``, ``runtime_classic``,
+            ``classic``, ``fold``.
 
     Returns:
         A :class:`stjax.Solution` with a leading batch axis on every field.
@@ -125,7 +127,8 @@ def simulate_batch(plant, controller, task, disturbance=None, *, x0=None, in_axe
 _ENGINE_OPTIONS = {
     "fast": ("remat", "unroll", "stage_loop", "materialize", "sincos", "special_disturbance", "runtime_classic",
              "fold", "classic"),
-    "pallas": ("block", "num_warps", "interpret", "sincos", "runtime_classic", "fold", "rsqrt", "classic"),
+    "pallas": ("block", "num_warps", "interpret", "sincos", "runtime_classic", "fold", "rsqrt", "classic",
+               "same_arm"),
     "generic": (),
 }
 _BACKENDS = ("auto", "fast", "pallas", "generic")
@@ -142,6 +145,9 @@ def engine_options(engine, plant, controller, plant_fn, opts) -> dict:
     if engine in ("fast", "pallas") and "classic" not in opts:
         # One form of the signed powers compiled instead of a run-time branch over both.
         opts["classic"] = _static_exponent(controller)
+    if engine == "pallas" and "same_arm" not in opts:
+        # The controller's model is the plant's (no plant_fn): the first RK4 stage also gives the control.
+        opts["same_arm"] = False if plant_fn is not None else _same_arm(plant, controller)
     return opts
 
 

@@ -84,7 +84,8 @@ class _Layout:
 def simulate_arm_st_pallas(plant, controller, task, disturbance, *, x0=None, in_axes=(None, None, 0, None),
                            batch_size=None, horizon, dt, Ts=None, integrator="rk4", transient_s=5.0, sigma_tol=1e-3,
                            state_bound=1e3, t0=0.0, dtype=None, block=128, num_warps=4, interpret=False,
-                           sincos="poly", runtime_classic=True, fold=True, rsqrt=False, classic=None) -> _sim.Solution:
+                           sincos="poly", runtime_classic=True, fold=True, rsqrt=False, classic=None,
+                           same_arm=None) -> _sim.Solution:
     """A batch of arm super-twisting closed loops in one Pallas kernel; returns a batch-major
     :class:`stjax.Solution` as :func:`stjax.fast_arm.simulate_arm_st_soa` does.
 
@@ -105,6 +106,12 @@ def simulate_arm_st_pallas(plant, controller, task, disturbance, *, x0=None, in_
             ``sqrt``/``sign`` powers (no run-time branch; a ``ValueError`` if the exponent is concrete and not
             -1/2; with a traced exponent the caller vouches for it), ``False`` only the ``pow`` powers (right for any
             exponent), ``None`` (default) from the exponent's value if concrete, else by ``runtime_classic``.
+        same_arm: whether the plant's arm equals the controller's model in every parameter (shared, not batched),
+            decided before tracing (:func:`stjax.fast_arm.same_arm`; what :func:`stjax.monte_carlo` passes): then,
+            with one plant step per control sample and RK4, the first RK4 stage's mass matrix, bias and kinematics
+            also give the equivalent control (``M v + bias`` instead of a second Newton-Euler pass) and the tool
+            position. ``None`` (default): from the values if concrete; ``True``: vouched for (a ``ValueError`` if
+            concrete and different); ``False``: off.
         Other options as for :func:`stjax.simulate`.
     """
     ok, why = pallas_arm_supported(plant, controller, disturbance, in_axes=in_axes, integrator=integrator)
@@ -123,7 +130,8 @@ def simulate_arm_st_pallas(plant, controller, task, disturbance, *, x0=None, in_
     return _pallas_jit(plant, controller, task, disturbance, x0, tuple(in_axes), B, cfg,
                        bool(classic), same_kin, int(block), int(num_warps), bool(interpret),
                        jnp.dtype(dtype),
-                       ("poly-floor" if sincos == "poly" else "lib", bool(runtime_classic), bool(rsqrt)),
+                       ("poly-floor" if sincos == "poly" else "lib", bool(runtime_classic), bool(rsqrt),
+                        _fa.resolve_same_arm("simulate_arm_st_pallas", same_arm, plant, controller, in_axes)),
                        _fa.resolve_fold(fold, plant, controller, in_axes))
 
 
@@ -138,10 +146,10 @@ def _same_kinematics(arm, nom):
 
 
 def _pallas_core(plant, controller, task, disturbance, x0, in_axes, B, cfg, classic, same_kin, block, num_warps,
-                 interpret, dtype, tricks=("lib", False, False), fold=(None, None)):
+                 interpret, dtype, tricks=("lib", False, False, False), fold=(None, None)):
     from jax.experimental import pallas as pl
 
-    sincos, runtime_classic, rsqrt = tricks
+    sincos, runtime_classic, rsqrt, same_arm = tricks
     _, cax, dax, xax = in_axes
     n = int(np.shape(plant.arm.d)[-1])
     h = cfg.dt * cfg.n_sub
@@ -229,6 +237,7 @@ def _pallas_core(plant, controller, task, disturbance, x0, in_axes, B, cfg, clas
     n_out = _pow2(out_layout.size)
 
     rk_off = shared.items["rk4"][1]
+    shared_stage = same_arm and cfg.n_sub == 1 and cfg.integrator == "rk4"
 
     def kernel(p_ref, rows_ref, refs_ref, out_ref):
         P = shared.view(lambda j: p_ref[j])
@@ -275,6 +284,43 @@ def _pallas_core(plant, controller, task, disturbance, x0, in_axes, B, cfg, clas
             c = jax.lax.fori_loop(0, 4, stage, tuple(xl) + tuple(zero for _ in xl))
             return [x_ + (d / 6.0) * a_ for x_, a_ in zip(xl, c[2 * n:])]
 
+        def integrate_shared(xl, t, v):
+            """RK4 step (one plant step per control sample) that also evaluates the controller: with the plant's
+            arm equal to the controller's model (``same_arm``), the equivalent control's inverse dynamics at the
+            sample, RNEA(q, qd, v), is ``M(q) v + bias(q, qd)`` with the mass matrix and the bias that the first
+            RK4 stage computes anyway, and its link kinematics give the tool position. So the first stage also
+            yields the commanded and saturated torques and the tool position (a uniform branch on the stage
+            index), and the controller's own kinematics and Newton-Euler pass are not computed."""
+            d = cfg.dt
+
+            def stage(j, c):
+                xs_, acc, rest = c[:2 * n], c[2 * n:4 * n], c[4 * n:]
+                ct, w, a = (p_ref[rk_off + 4 * r + j] for r in range(3))
+                q_s, qd_s = list(xs_[:n]), list(xs_[n:])
+                kin = _fa._kinematics(arm, q_s, sincos=sincos)
+                bias = _fa._rnea(arm, kin, qd_s, None)
+                M = _fa._mass_matrix(arm, kin)
+
+                def first(*_):
+                    tc = [bias[i] + sum(M[(min(i, k), max(i, k))] * v[k] for k in range(n)) for i in range(n)]
+                    tl = [jnp.clip(tc[i], -tau_lim[i], tau_lim[i]) for i in range(n)]
+                    return tuple(a_ + zero for a_ in tl + tc + list(kin.o[-1]))
+
+                rest = jax.lax.cond(j == 0, first, lambda *r: r, *rest)
+                tau_ = rest[:n]
+                Fv = F(t + ct * d, q_s, qd_s)
+                qdd = _fa._cholesky_solve(M, [_fa._sub(_fa._sub(tau_[i], Fv[i]), bias[i]) for i in range(n)],
+                                          rsqrt)
+                k_ = qd_s + [a_ + zero for a_ in qdd]
+                acc = [s_ + w * kk for s_, kk in zip(acc, k_)]
+                xs_ = [x_ + (a * d) * kk for x_, kk in zip(xl, k_)]
+                return tuple(xs_) + tuple(acc) + tuple(rest)
+
+            c = jax.lax.fori_loop(0, 4, stage, tuple(xl) + tuple(zero for _ in range(2 * n + 2 * n + 3)))
+            rest = c[4 * n:]
+            x_new = [x_ + (d / 6.0) * a_ for x_, a_ in zip(xl, c[2 * n:4 * n])]
+            return x_new, list(rest[:n]), list(rest[n:2 * n]), list(rest[2 * n:])
+
         def powers(s, i, classic):
             p1, p2 = (0.5, 0.0) if classic else (1.0 + lam[i], 1.0 + 2.0 * lam[i])
             if width is not None:
@@ -306,18 +352,21 @@ def _pallas_core(plant, controller, task, disturbance, x0, in_axes, B, cfg, clas
             ed = [ref[n + i] - qd[i] for i in range(n)]
             sigma = [ed[i] + slope[i] * e[i] for i in range(n)]
             u, zdot = reach_all(zs, sigma)
-            kin_nom = _fa._kinematics(nom, q, sincos=sincos)
             v = [ref[2 * n + i] + slope[i] * ed[i] - u[i] for i in range(n)]
-            tau_cmd = _fa._rnea(nom, kin_nom, qd, v)
-            tau = [jnp.clip(tau_cmd[i], -tau_lim[i], tau_lim[i]) for i in range(n)]
             xl = list(x)
-            if cfg.n_sub > 1:
-                x_new = list(jax.lax.fori_loop(0, cfg.n_sub, lambda i, xs_: tuple(
-                    integrate(list(xs_), t + i.astype(dtype) * cfg.dt, tau)), tuple(xl)))
+            if shared_stage:
+                x_new, tau, tau_cmd, tip = integrate_shared(xl, t, v)
             else:
-                x_new = integrate(xl, t, tau)
+                kin_nom = _fa._kinematics(nom, q, sincos=sincos)
+                tau_cmd = _fa._rnea(nom, kin_nom, qd, v)
+                tau = [jnp.clip(tau_cmd[i], -tau_lim[i], tau_lim[i]) for i in range(n)]
+                if cfg.n_sub > 1:
+                    x_new = list(jax.lax.fori_loop(0, cfg.n_sub, lambda i, xs_: tuple(
+                        integrate(list(xs_), t + i.astype(dtype) * cfg.dt, tau)), tuple(xl)))
+                else:
+                    x_new = integrate(xl, t, tau)
+                tip = (kin_nom if same_kin else _fa._kinematics(arm, q, with_inertia=False, sincos=sincos)).o[-1]
             z_new = [zs[i] + h * zdot[i] for i in range(n)]
-            tip = (kin_nom if same_kin else _fa._kinematics(arm, q, with_inertia=False, sincos=sincos)).o[-1]
             dp = [tip[j] - ref[3 * n + j] for j in range(3)]
             ws = jnp.sqrt(dp[0] * dp[0] + dp[1] * dp[1] + dp[2] * dp[2]) + zero
             active = status == _sim.STATUS_OK

@@ -106,9 +106,10 @@ def test_monte_carlo_through_the_kernel(loop):
         np.testing.assert_array_equal(d.metrics[k], a.metrics[k], err_msg=k)
 
 
-def test_exponent_form_decided_on_the_host(loop):
-    """monte_carlo tells the kernel the exponent's form from the concrete controller (the chunk function traces
-    it); an explicit classic=True that contradicts a concrete exponent is refused."""
+def test_exponent_form_and_same_arm_decided_on_the_host(loop):
+    """monte_carlo tells the kernel the exponent's form and whether the controller's model is the plant's arm from
+    the concrete values (the chunk function traces them); explicit claims that contradict concrete values are
+    refused."""
     plant, ctrl, task = loop
     assert mc.engine_options("pallas", plant, ctrl, None, {})["classic"] is True
     other = eqx.tree_at(lambda c: c.reaching_law.lam, ctrl, -0.3)
@@ -116,6 +117,13 @@ def test_exponent_form_decided_on_the_host(loop):
     assert mc.engine_options("pallas", plant, other, None, {"classic": None})["classic"] is None
     assert mc.engine_options("fast", plant, ctrl, None, {})["classic"] is True
     assert "classic" not in mc.engine_options("generic", plant, ctrl, None, {})
+    assert mc.engine_options("pallas", plant, ctrl, None, {})["same_arm"] is True
+    assert mc.engine_options("pallas", plant, ctrl, lambda k, p: p, {})["same_arm"] is False
+    heavier = eqx.tree_at(lambda p: p.arm.mass, plant, plant.arm.mass * 1.1)
+    assert mc.engine_options("pallas", heavier, ctrl, None, {})["same_arm"] is False
+    with pytest.raises(ValueError, match="same_arm=True but the plant's arm and the controller's model differ"):
+        stjax.simulate_batch(heavier, ctrl, task, None, backend="pallas", interpret=True, same_arm=True,
+                             batch_size=2, horizon=0.002, dt=1e-3)
     with pytest.raises(ValueError, match="classic=True but the reaching law's exponent"):
         stjax.simulate_batch(plant, other, task, None, backend="pallas", interpret=True, classic=True, batch_size=2,
                              horizon=0.002, dt=1e-3)
@@ -124,7 +132,8 @@ def test_exponent_form_decided_on_the_host(loop):
 @pytest.mark.parametrize("dtype", ["float32", "float64"])
 def test_kernel_lowers_to_triton(loop, dtype):
     """The kernel as the GPU compiles it (not interpreted): lowered for CUDA from this CPU-only machine, with the
-    exponent traced (the run-time branch), the polynomial sincos and the folded arm. Catches primitives Triton
+    exponent traced (the run-time branch), the polynomial sincos, the folded arm and the controller evaluated in the
+    first RK4 stage (same_arm). Catches primitives Triton
     cannot lower (it has no round, for instance) without a GPU. A joint-space task: the paper's task solves its
     inverse kinematics in a host callback, which cannot be lowered for another platform."""
     plant, ctrl, _ = loop
@@ -140,8 +149,9 @@ def test_kernel_lowers_to_triton(loop, dtype):
     fold = stjax.fast_arm.fold_spec(plant, ctrl)
 
     def f(c, d):
-        return stjax.simulate_batch(plant, c, task, d, backend="pallas", block=8, fold=fold, horizon=0.003,
-                                    dt=1e-3, x0=jnp.zeros(8, dt_), in_axes=(None, None, 0, None)).metrics
+        return stjax.simulate_batch(plant, c, task, d, backend="pallas", block=8, fold=fold, same_arm=True,
+                                    horizon=0.003, dt=1e-3, x0=jnp.zeros(8, dt_),
+                                    in_axes=(None, None, 0, None)).metrics
 
     text = jax.jit(f).trace(ctrl_shape, dist).lower(lowering_platforms=("cuda",)).as_text()
     assert "triton" in text.lower()
