@@ -26,6 +26,7 @@ def main(argv=None):
     ap.add_argument("--variant", action="append", default=None)
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--json", default=None, help="output path (default: $OUT/kernel_variants_<dtype>.json)")
     a = ap.parse_args(argv)
     import jax
 
@@ -47,7 +48,7 @@ def main(argv=None):
     sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
     key = jax.random.PRNGKey(0)
     x0 = mc.default_initial_state(plant, task)
-    out_path = os.path.join(os.environ.get("OUT", "/tmp"), f"kernel_variants_{a.dtype}.json")
+    out_path = a.json or os.path.join(os.environ.get("OUT", "/tmp"), f"kernel_variants_{a.dtype}.json")
     recs = []
     for B in a.batch or [1 << 20]:
         idx = mc._place_indices(np.arange(B, dtype=mc._index_dtype()), sharding)

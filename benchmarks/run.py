@@ -583,7 +583,8 @@ def job_fulltask(job, base):
                n_failed=s["n_failed"], failures=s["failures"],
                iae_sum_mean=s["metrics"].get("iae_sum", {}).get("mean"),
                max_abs_error_after_transient_q95=s["metrics"].get("max_abs_error_after_transient", {}).get("q95"),
-               compiler_options=r.compiler_options, xla_memory_bytes=r.memory_bytes, load_before=load0,
+               timings=r.timings, compiler_options=r.compiler_options, xla_memory_bytes=r.memory_bytes,
+               load_before=load0,
                load_after=_load(), **_peak_memory()))
 
 

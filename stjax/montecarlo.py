@@ -96,8 +96,8 @@ def simulate_batch(plant, controller, task, disturbance=None, *, x0=None, in_axe
         options: keyword options of :func:`stjax.simulate` (``horizon`` and ``dt`` required); options of the
             batch engines (``_ENGINE_OPTIONS``; an engine ignores the others' options): the fast path's ``remat``,
             ``unroll``, ``stage_loop``, ``materialize``, ``special_disturbance``; the kernel's ``block``,
-            ``num_warps``, ``interpret``, ``rsqrt``, ``same_arm``; both take ``sincos``, ``runtime_classic``,
-            ``classic``, ``fold``.
+            ``num_warps``, ``interpret``, ``rsqrt``; both take ``sincos``, ``runtime_classic``, ``classic``,
+            ``same_arm``, ``fold``.
 
     Returns:
         A :class:`stjax.Solution` with a leading batch axis on every field.
@@ -126,7 +126,7 @@ def simulate_batch(plant, controller, task, disturbance=None, *, x0=None, in_axe
 # Options that only one engine takes (the others drop them).
 _ENGINE_OPTIONS = {
     "fast": ("remat", "unroll", "stage_loop", "materialize", "sincos", "special_disturbance", "runtime_classic",
-             "fold", "classic"),
+             "fold", "classic", "same_arm"),
     "pallas": ("block", "num_warps", "interpret", "sincos", "runtime_classic", "fold", "rsqrt", "classic",
                "same_arm"),
     "generic": (),
@@ -145,7 +145,7 @@ def engine_options(engine, plant, controller, plant_fn, opts) -> dict:
     if engine in ("fast", "pallas") and "classic" not in opts:
         # One form of the signed powers compiled instead of a run-time branch over both.
         opts["classic"] = _static_exponent(controller)
-    if engine == "pallas" and "same_arm" not in opts:
+    if engine in ("fast", "pallas") and "same_arm" not in opts:
         # The controller's model is the plant's (no plant_fn): the first RK4 stage also gives the control.
         opts["same_arm"] = False if plant_fn is not None else _same_arm(plant, controller)
     return opts
@@ -351,6 +351,8 @@ class MonteCarloResult(NamedTuple):
         memory_bytes: XLA's estimate of one chunk's memory per device (arguments + outputs + temporaries) [B],
             ``None`` if unknown.
         compiler_options: the XLA options the chunk function was compiled with.
+        timings: where ``seconds`` went [s]: ``compile``, ``run`` (the chunks on the devices and their results
+            back on the host), ``save`` (writing chunks and manifest), ``load`` (resumed chunks), ``summary``.
     """
 
     metrics: dict
@@ -368,6 +370,7 @@ class MonteCarloResult(NamedTuple):
     compile_seconds: float
     memory_bytes: int | None = None
     compiler_options: dict | None = None
+    timings: dict | None = None
 
 
 def _fn_name(f):
@@ -625,12 +628,15 @@ def monte_carlo(
 
     results: dict[int, tuple] = {}
     todo = []
+    timings = dict(compile=0.0, run=0.0, save=0.0, load=0.0, summary=0.0)
+    t0 = time.perf_counter()
     for c in range(n_chunks):
         path = None if out_dir is None else _chunk_path(out_dir, c)
         if resume and path is not None and os.path.exists(path):
             results[c] = _load_chunk(path)
         else:
             todo.append(c)
+    timings["load"] = time.perf_counter() - t0
 
     from tqdm.auto import tqdm
 
@@ -642,7 +648,10 @@ def monte_carlo(
         idx = _place_indices(idx_np, sharding)
         if compiled is None:
             compiled = compiled_for(chunk_size)
+        t0 = time.perf_counter()
         metrics, status, fail_time = _to_host(compiled(spec, plant, controller, task, key, x0, idx, mesh))
+        t1 = time.perf_counter()
+        timings["run"] += t1 - t0
         valid = min(chunk_size, n - start)
         chunk = (idx_np[:valid], {k: v[:valid] for k, v in metrics.items()}, status[:valid], fail_time[:valid])
         results[c] = chunk
@@ -650,17 +659,24 @@ def monte_carlo(
             _save_chunk(_chunk_path(out_dir, c), chunk[0], chunk[1], chunk[2], chunk[3])
             manifest["completed"] = sorted(set(manifest.get("completed", [])) | {c})
             _write_manifest(out_dir, manifest)
+        timings["save"] += time.perf_counter() - t1
         bar.update(1)
     bar.close()
 
+    t0 = time.perf_counter()
     order = [results[c] for c in range(n_chunks)]
-    metrics = {k: np.concatenate([r[1][k] for r in order]) for k in order[0][1]}
-    status = np.concatenate([r[2] for r in order])
-    fail_time = np.concatenate([r[3] for r in order])
+    if n_chunks == 1:
+        _, metrics, status, fail_time = order[0]
+    else:
+        metrics = {k: np.concatenate([r[1][k] for r in order]) for k in order[0][1]}
+        status = np.concatenate([r[2] for r in order])
+        fail_time = np.concatenate([r[3] for r in order])
     summary = summarize(Solution(metrics, status, fail_time, None, None), quantiles=quantiles, cvar_alpha=cvar_alpha)
+    timings["summary"] = time.perf_counter() - t0
+    timings["compile"] = compile_s
     mem = None if compiled is None else _memory_bytes(compiled)
     return MonteCarloResult(metrics, status, fail_time, summary, n, chunk_size, n_chunks, tuple(todo), resolved,
-                            n_dev, out_dir, time.perf_counter() - t_start, compile_s, mem, dict(xla_opts))
+                            n_dev, out_dir, time.perf_counter() - t_start, compile_s, mem, dict(xla_opts), timings)
 
 
 # --------------------------------------------------------------------------------------------------------------

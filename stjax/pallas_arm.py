@@ -84,7 +84,7 @@ class _Layout:
 def simulate_arm_st_pallas(plant, controller, task, disturbance, *, x0=None, in_axes=(None, None, 0, None),
                            batch_size=None, horizon, dt, Ts=None, integrator="rk4", transient_s=5.0, sigma_tol=1e-3,
                            state_bound=1e3, t0=0.0, dtype=None, block=128, num_warps=4, interpret=False,
-                           sincos="poly", runtime_classic=True, fold=True, rsqrt=False, classic=None,
+                           sincos="poly", runtime_classic=True, fold=True, rsqrt=True, classic=None,
                            same_arm=None) -> _sim.Solution:
     """A batch of arm super-twisting closed loops in one Pallas kernel; returns a batch-major
     :class:`stjax.Solution` as :func:`stjax.fast_arm.simulate_arm_st_soa` does.

@@ -413,11 +413,23 @@ def summarize(sol: Solution, *, quantiles=(0.05, 0.5, 0.95), cvar_alpha=0.9) -> 
         good = v[ok]
         if good.shape[0] == 0:
             continue
-        sorted_ = np.sort(good, axis=0)
-        tail = sorted_[int(np.floor(cvar_alpha * good.shape[0])):]
-        stats = {"mean": good.mean(0), "std": good.std(0), "max": good.max(0),
-                 f"cvar{int(round(cvar_alpha * 100))}": tail.mean(0)}
+        # One sort per component, along contiguous rows (the statistics along axis 0 of (N, k) are strided and
+        # np.quantile partitions again per call: 5x slower at N = 10^6); the quantiles are read off the sorted
+        # rows by np.quantile's default (linear) rule, in float64.
+        shape = good.shape[1:]
+        rows = np.sort(np.ascontiguousarray(good.reshape(good.shape[0], -1).T), axis=-1)
+        m = rows.shape[-1]
+        tail = rows[:, int(np.floor(cvar_alpha * m)):]
+        with np.errstate(invalid="ignore"):  # the std of a component holding inf is nan, as np.std's
+            mean, std = rows.mean(-1), rows.std(-1)
+        stats = {"mean": mean, "std": std, "max": rows[:, -1],
+                 f"cvar{int(round(cvar_alpha * 100))}": tail.mean(-1)}
         for qq in quantiles:
-            stats[f"q{int(round(qq * 100)):02d}"] = np.quantile(good, qq, axis=0)
+            h = float(qq) * (m - 1)
+            lo = int(np.floor(h))
+            a, b = rows[:, lo].astype(np.float64), rows[:, min(lo + 1, m - 1)].astype(np.float64)
+            with np.errstate(invalid="ignore"):  # inf - inf where a == b == inf: the where keeps a
+                stats[f"q{int(round(qq * 100)):02d}"] = np.where(a == b, a, a + (b - a) * (h - lo))
+        stats = {k: np.asarray(v).reshape(shape) for k, v in stats.items()}
         out["metrics"][name] = {k: np.asarray(s).tolist() for k, s in stats.items()}
     return out

@@ -180,6 +180,40 @@ def test_diverging_realisation_is_flagged_and_excluded_not_nan():
         del run_throw
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64, np.int32])
+def test_summary_statistics_match_numpy(dtype):
+    """summarize's statistics (sorted rows, quantiles read off them) against NumPy's np.quantile, mean, std, max
+    and a brute-force CVaR in float64, over the realisations that did not fail; infinite entries (a reaching time
+    never reached) stay infinite."""
+    rng = np.random.default_rng(0)
+    n = 1001
+    v = (rng.normal(size=(n, 3)) * 100).astype(dtype)
+    w = rng.random(n).astype(np.float64)
+    if dtype != np.int32:
+        v[rng.random(n) < 0.97, 2] = np.inf  # q05 .. q95 of that component are inf
+    from stjax.simulate import STATUS_BOUND, STATUS_OK
+
+    status = np.where(rng.random(n) < 0.1, STATUS_BOUND, STATUS_OK).astype(np.int32)
+    s = stjax.summarize(stjax.Solution({"v": v, "w": w}, status, np.zeros(n), None, None), cvar_alpha=0.9)
+    ok = status == STATUS_OK
+    for name, x in (("v", v[ok]), ("w", w[ok])):
+        st = s["metrics"][name]
+        x64 = x.astype(np.float64)
+        finite = np.all(np.isfinite(x64), axis=0)  # (np.quantile makes inf - inf = nan where we keep inf)
+        for q in (0.05, 0.5, 0.95):
+            np.testing.assert_allclose(np.asarray(st[f"q{round(q * 100):02d}"])[finite],
+                                       np.quantile(x64, q, axis=0)[finite], rtol=1e-12)
+        np.testing.assert_array_equal(st["max"], x.max(0))
+        tol = dict(rtol=1e-6, atol=1e-6 * np.max(np.abs(x64[:, finite])))  # float32 sums: relative to the scale
+        np.testing.assert_allclose(np.asarray(st["mean"])[finite], x64.mean(0)[finite], **tol)
+        np.testing.assert_allclose(np.asarray(st["std"])[finite], x64.std(0)[finite], **tol)
+        srt = np.sort(x64, axis=0)
+        tail = srt[int(np.floor(0.9 * x.shape[0])):]
+        np.testing.assert_allclose(np.asarray(st["cvar90"])[finite], tail.mean(0)[finite], **tol)
+    if dtype != np.int32:
+        assert np.isinf(s["metrics"]["v"]["q50"][2]) and np.isinf(s["metrics"]["v"]["q05"][2])
+
+
 def test_non_finite_state_is_flagged():
     class Explode(stjax.Plant):
         tau_max: object = eqx.field(default_factory=lambda: np.array([np.inf]))
