@@ -43,7 +43,7 @@ import hashlib
 import json
 import os
 import time
-from typing import Any, Callable, NamedTuple
+from typing import Callable, NamedTuple
 
 import equinox as eqx
 import jax
@@ -55,7 +55,7 @@ from .fast_arm import fold_spec as _fold_spec
 from .fast_arm import same_arm as _same_arm
 from .fast_arm import static_exponent as _static_exponent
 from .pallas_arm import pallas_arm_supported, simulate_arm_st_pallas
-from .simulate import STATUS_NAMES, Solution, default_initial_state, simulate, summarize
+from .simulate import Solution, default_initial_state, simulate, summarize
 
 __all__ = [
     "MonteCarloResult",
