@@ -646,7 +646,7 @@ def simulate_arm_st_soa(plant, controller, task, disturbance, *, x0=None, in_axe
                         batch_size=None, horizon, dt, Ts=None, integrator="rk4", transient_s=5.0, sigma_tol=1e-3,
                         state_bound=1e3, t0=0.0, remat=None, unroll=1, stage_loop=True,
                         materialize=True, dtype=None, sincos="poly", special_disturbance=True,
-                        runtime_classic=True, fold=True, classic=None, same_arm=None) -> _sim.Solution:
+                        runtime_classic=True, fold=True, classic=None) -> _sim.Solution:
     """A batch of arm super-twisting closed loops, batch-minor; returns a batch-major :class:`stjax.Solution` as
     ``jax.vmap(stjax.simulate, in_axes=...)`` would (metrics, status, fail_time, final_state, final_cstate).
 
@@ -679,11 +679,6 @@ def simulate_arm_st_soa(plant, controller, task, disturbance, *, x0=None, in_axe
             the ``pow`` form, so also w.r.t. ``lam``; a ``ValueError`` if the exponent is concrete and not -1/2,
             with a traced one the caller vouches for it), ``False`` only the ``pow`` form, ``None`` (default) from
             the exponent's value if concrete, else by ``runtime_classic``.
-        same_arm: whether the plant's arm equals the controller's model (see :func:`same_arm`; what
-            :func:`stjax.monte_carlo` passes): then, with one RK4 step per sample and ``stage_loop``, the equivalent
-            control is ``M v + bias`` from the first RK4 stage's mass matrix and bias (no second Newton-Euler pass)
-            and the tool position comes from the controller's kinematics. ``None`` (default): from the values if
-            concrete; ``True``: vouched for (a ``ValueError`` if concrete and different); ``False``: off.
         Other options as for :func:`stjax.simulate`.
     """
     ok, why = fast_arm_supported(plant, controller, integrator=integrator)
@@ -695,8 +690,7 @@ def simulate_arm_st_soa(plant, controller, task, disturbance, *, x0=None, in_axe
     if sincos not in ("poly", "lib"):
         raise ValueError(f"simulate_arm_st_soa: `sincos` must be 'poly' or 'lib', got {sincos!r}.")
     classic, runtime_classic = resolve_classic("simulate_arm_st_soa", classic, controller, runtime_classic)
-    tricks = (sincos, bool(special_disturbance), bool(runtime_classic),
-              resolve_same_arm("simulate_arm_st_soa", same_arm, plant, controller, in_axes))
+    tricks = (sincos, bool(special_disturbance), bool(runtime_classic))
     return _soa_jit(plant, controller, task, disturbance, x0, in_axes, B, cfg, "known" if classic else False,
                     remat, unroll, bool(stage_loop), bool(materialize), dtype, tricks,
                     resolve_fold(fold, plant, controller, in_axes))
@@ -714,8 +708,8 @@ def resolve_fold(fold, plant, controller, in_axes):
 
 
 def _soa_core(plant, controller, task, disturbance, x0, in_axes, B, cfg, classic, remat, unroll, stage_loop,
-              materialize, dtype, tricks=("lib", False, False, False), fold=(None, None)):
-    sincos, special_disturbance, runtime_classic, same_arm = tricks
+              materialize, dtype, tricks=("lib", False, False), fold=(None, None)):
+    sincos, special_disturbance, runtime_classic = tricks
     pax, cax, dax, xax = in_axes
     arm = _fold_arm(_cast(_to_minor(plant.arm, pax == 0), dtype), fold[0], pax == 0)
     tau_max = _cast(_to_minor(plant.tau_max, pax == 0), dtype)
@@ -813,42 +807,6 @@ def _soa_core(plant, controller, task, disturbance, x0, in_axes, B, cfg, classic
         k4_ = plant_f([x + d * k for x, k in zip(xl, k3_)], t + d, tau, one)
         return [x + (d / 6.0) * (a + 2.0 * b + 2.0 * c + e) for x, a, b, c, e in zip(xl, k1_, k2_, k3_, k4_)]
 
-    shared_stage = same_arm and cfg.n_sub == 1 and cfg.integrator == "rk4" and stage_loop
-
-    def integrate_shared(xl, t, v, one):
-        """The RK4 step that also evaluates the controller (``same_arm``): every stage computes ``M`` and the bias
-        at its state anyway, and at the first (the sample's state) ``M v + bias`` is the equivalent control's
-        inverse dynamics RNEA(q, qd, v); it is taken there (a select on the stage's flag) with the link
-        kinematics, instead of a separate Newton-Euler pass."""
-        d = cfg.dt
-        coef = jnp.asarray([[0.0, 1.0, 0.5, 1.0], [0.5, 2.0, 0.5, 0.0], [0.5, 2.0, 1.0, 0.0],
-                            [1.0, 1.0, 0.0, 0.0]], jnp.result_type(t))
-        zero = jnp.zeros_like(xl[0])
-
-        def stage(carry, c):
-            xs_, acc, tau, tau_cmd, tip = carry
-            q_s, qd_s = [xs_[i] for i in range(n)], [xs_[n + i] for i in range(n)]
-            kin = _kinematics(arm, q_s, one, sincos=sincos)
-            bias = _rnea(arm, kin, qd_s, None)
-            M = _mass_matrix(arm, kin)
-            M, bias = _materialize((M, bias), one)
-            first = c[3] > 0.5
-            tc = _materialize([_add(bias[i], sum(_mul(M[(min(i, k), max(i, k))], v[k]) for k in range(n)))
-                               for i in range(n)], one)
-            tau = [jnp.where(first, jnp.clip(tc[i], -tau_lim[i], tau_lim[i]), tau[i]) for i in range(n)]
-            tau_cmd = [jnp.where(first, tc[i], tau_cmd[i]) for i in range(n)]
-            tip = [jnp.where(first, kin.o[-1][j], tip[j]) for j in range(3)]
-            Fv = _materialize(F(t + c[0] * d, q_s, qd_s), one)
-            qdd = _materialize(_cholesky_solve(M, [_sub(_sub(tau[i], Fv[i]), bias[i]) for i in range(n)]), one)
-            k_ = qd_s + list(qdd)
-            acc = [a_ + c[1] * kk for a_, kk in zip(acc, k_)]
-            xs_ = [x + (c[2] * d) * kk for x, kk in zip(xl, k_)]
-            return (jnp.stack(xs_), acc, tau, tau_cmd, tip), None
-
-        init = (jnp.stack(xl), [zero] * len(xl), [zero] * n, [zero] * n, [zero] * 3)
-        (_, acc, tau, tau_cmd, tip), _ = jax.lax.scan(stage, init, coef)
-        return [x + (d / 6.0) * a_ for x, a_ in zip(xl, acc)], tau, tau_cmd, tip
-
     def body(carry, ref_k):
         x, zs, m, status, fail_time, k = carry
         t = cfg.t0 + k.astype(dtype) * h
@@ -863,27 +821,23 @@ def _soa_core(plant, controller, task, disturbance, x0, in_axes, B, cfg, classic
         sigma = [ed[i] + pj(slope, i) * e[i] for i in range(n)]
         u, zdot = reach_all(zl, sigma)
         v = [ref_k[2, i] + pj(slope, i) * ed[i] - u[i] for i in range(n)]
-        if shared_stage:
-            x_new, tau, tau_cmd, tip = integrate_shared(xl, t, v, one)
-            x_new = jnp.stack(x_new)
+        kin_nom = _kinematics(nom, q, one, sincos=sincos)
+        tau_cmd = _materialize(_rnea(nom, kin_nom, qd, v), one)
+        tau = [jnp.clip(tau_cmd[i], -tau_lim[i], tau_lim[i]) for i in range(n)]
+
+        def sub(i, xl_):
+            return integrate(xl_, t + i * cfg.dt, tau, one)
+
+        if cfg.n_sub > 1:
+            x_new = jnp.stack(jax.lax.fori_loop(0, cfg.n_sub, lambda i, xs_: jnp.stack(sub(i, list(xs_))),
+                                                jnp.stack(xl)))
         else:
-            kin_nom = _kinematics(nom, q, one, sincos=sincos)
-            tau_cmd = _materialize(_rnea(nom, kin_nom, qd, v), one)
-            tau = [jnp.clip(tau_cmd[i], -tau_lim[i], tau_lim[i]) for i in range(n)]
-
-            def sub(i, xl_):
-                return integrate(xl_, t + i * cfg.dt, tau, one)
-
-            if cfg.n_sub > 1:
-                x_new = jnp.stack(jax.lax.fori_loop(0, cfg.n_sub, lambda i, xs_: jnp.stack(sub(i, list(xs_))),
-                                                    jnp.stack(xl)))
-            else:
-                x_new = jnp.stack(sub(0, xl))
-            tip = (kin_nom if same_arm else _kinematics(arm, q, one, with_inertia=False, sincos=sincos)).o[-1]
+            x_new = jnp.stack(sub(0, xl))
         z_new = jnp.stack([zl[i] + h * zdot[i] for i in range(n)])
         # Metrics (the simulator's own update, batch-minor).
+        kin_pl = _kinematics(arm, q, one, with_inertia=False, sincos=sincos)
         kin_ref = _kinematics(arm, [ref_k[0, i] for i in range(n)], with_inertia=False)
-        dp = _vsub(tip, kin_ref.o[-1])
+        dp = _vsub(kin_pl.o[-1], kin_ref.o[-1])
         ws = jnp.sqrt(_dot(dp, dp))
         ws = jnp.broadcast_to(ws, (B,))
         active = status == _sim.STATUS_OK

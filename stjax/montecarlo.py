@@ -96,8 +96,8 @@ def simulate_batch(plant, controller, task, disturbance=None, *, x0=None, in_axe
         options: keyword options of :func:`stjax.simulate` (``horizon`` and ``dt`` required); options of the
             batch engines (``_ENGINE_OPTIONS``; an engine ignores the others' options): the fast path's ``remat``,
             ``unroll``, ``stage_loop``, ``materialize``, ``special_disturbance``; the kernel's ``block``,
-            ``num_warps``, ``interpret``, ``rsqrt``; both take ``sincos``, ``runtime_classic``, ``classic``,
-            ``same_arm``, ``fold``.
+            ``num_warps``, ``interpret``, ``rsqrt``, ``same_arm``; both take ``sincos``, ``runtime_classic``,
+            ``classic``, ``fold``.
 
     Returns:
         A :class:`stjax.Solution` with a leading batch axis on every field.
@@ -126,7 +126,7 @@ def simulate_batch(plant, controller, task, disturbance=None, *, x0=None, in_axe
 # Options that only one engine takes (the others drop them).
 _ENGINE_OPTIONS = {
     "fast": ("remat", "unroll", "stage_loop", "materialize", "sincos", "special_disturbance", "runtime_classic",
-             "fold", "classic", "same_arm"),
+             "fold", "classic"),
     "pallas": ("block", "num_warps", "interpret", "sincos", "runtime_classic", "fold", "rsqrt", "classic",
                "same_arm"),
     "generic": (),
@@ -145,7 +145,7 @@ def engine_options(engine, plant, controller, plant_fn, opts) -> dict:
     if engine in ("fast", "pallas") and "classic" not in opts:
         # One form of the signed powers compiled instead of a run-time branch over both.
         opts["classic"] = _static_exponent(controller)
-    if engine in ("fast", "pallas") and "same_arm" not in opts:
+    if engine == "pallas" and "same_arm" not in opts:
         # The controller's model is the plant's (no plant_fn): the first RK4 stage also gives the control.
         opts["same_arm"] = False if plant_fn is not None else _same_arm(plant, controller)
     return opts
