@@ -700,7 +700,10 @@ def sweep(build: Callable, points, task, disturbance_fn, n, key, *, out_dir=None
         build: ``point -> (plant, controller)``, e.g.
             ``lambda p: (plant, stjax.arm_super_twisting(arm, k1=p["k1"], k2=p["k2"]))``. Every point must give
             pytrees of the same structure and shapes (gains and parameters are traced), so the chunk function is
-            compiled once and reused (tests/test_montecarlo.py counts the traces).
+            compiled once and reused (tests/test_montecarlo.py counts the traces). What the engines are told
+            before tracing (:func:`engine_options`: the arms' exact zeros and ones, whether the exponent is -1/2,
+            whether the plant's arm is the controller's model) is part of the key, so points that differ in those
+            facts (a grid over lambda that includes -1/2, say) compile once per distinct set of facts.
         points: a sequence of grid points (anything ``build`` accepts; dicts of floats print well).
         task, disturbance_fn, n, key: as for :func:`monte_carlo`; every point sees the same realisations (common
             random numbers, which makes differences between points far less noisy than independent draws).

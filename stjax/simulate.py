@@ -311,7 +311,13 @@ _core_jit = eqx.filter_jit(_core)
 
 def default_initial_state(plant, task, t0=0.0):
     """:func:`simulate`'s default start: on the reference at ``t0``, moving with it."""
-    r = time_derivatives(task, jnp.asarray(t0, float), 1)
+    return _default_initial_state(plant, task, jnp.asarray(t0, float))
+
+
+@eqx.filter_jit
+def _default_initial_state(plant, task, t0):
+    # Compiled: op by op, the derivatives of an inverse-kinematics task (the arm paper's) took 2 s.
+    r = time_derivatives(task, t0, 1)
     return plant.initial_state(r[0], r[1])
 
 
