@@ -181,6 +181,7 @@ def test_diverging_realisation_is_flagged_and_excluded_not_nan():
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64, np.int32])
+@np.errstate(invalid="ignore")  # NumPy's own quantile and std of the inf component compute inf - inf
 def test_summary_statistics_match_numpy(dtype):
     """summarize's statistics (sorted rows, quantiles read off them) against NumPy's np.quantile, mean, std, max
     and a brute-force CVaR in float64, over the realisations that did not fail; infinite entries (a reaching time
