@@ -99,13 +99,14 @@ def simulate_arm_st_pallas(plant, controller, task, disturbance, *, x0=None, in_
         runtime_classic: with a traced exponent (as in the Monte Carlo chunk function), test at run time whether it
             is -1/2 and then use ``sqrt``/``sign`` instead of ``pow`` (one uniform branch per step).
         fold: as for :func:`stjax.fast_arm.simulate_arm_st_soa` (the arms' exact zeros and ones folded).
-        rsqrt: the Cholesky solve's inverse pivots by ``rsqrt`` instead of ``1 / sqrt`` (one operation, not two).
+        rsqrt: the Cholesky solve's inverse pivots by ``rsqrt`` instead of ``1 / sqrt`` (one operation, not two;
+            the default: 1.61e9 -> 1.73e9 rs/s in float64 on an H100, docs/performance.md).
         classic: whether the reaching-law exponent is -1/2, decided before tracing
             (:func:`stjax.fast_arm.static_exponent` of the concrete controller is what :func:`stjax.monte_carlo`
-            passes): ``True`` compiles only the
-            ``sqrt``/``sign`` powers (no run-time branch; a ``ValueError`` if the exponent is concrete and not
-            -1/2; with a traced exponent the caller vouches for it), ``False`` only the ``pow`` powers (right for any
-            exponent), ``None`` (default) from the exponent's value if concrete, else by ``runtime_classic``.
+            passes): ``True`` compiles only the ``sqrt``/``sign`` powers (no run-time branch; a ``ValueError`` if
+            the exponent is concrete and not -1/2; with a traced exponent the caller vouches for it), ``False``
+            only the ``pow`` powers (right for any exponent), ``None`` (default) from the exponent's value if
+            concrete, else by ``runtime_classic``.
         same_arm: whether the plant's arm equals the controller's model in every parameter (shared, not batched),
             decided before tracing (:func:`stjax.fast_arm.same_arm`; what :func:`stjax.monte_carlo` passes): then,
             with one plant step per control sample and RK4, the first RK4 stage's mass matrix, bias and kinematics
