@@ -519,18 +519,24 @@ def static_exponent(controller):
     return None if lam is None else bool(np.all(lam == -0.5))
 
 
-def same_arm(plant, controller, in_axes=(None, None, 0, None)):
-    """``True``/``False``: the plant's arm and the controller's nominal model are concretely equal in every
-    parameter (and neither is batched) / are not; ``None``: not concrete (traced)."""
-    if in_axes[0] is not None or in_axes[1] is not None:
-        return False
-    for k in ARM_FIELDS:
-        a, b = _concrete(getattr(plant.arm, k)), _concrete(getattr(controller.surface.nominal, k))
+def concretely_equal(arm_a, arm_b, fields=ARM_FIELDS):
+    """``True``/``False``: the two arms' ``fields`` are concretely equal / are not (the first field that decides);
+    ``None``: a field met before any difference is not concrete (traced)."""
+    for k in fields:
+        a, b = _concrete(getattr(arm_a, k)), _concrete(getattr(arm_b, k))
         if a is None or b is None:
             return None
         if a.shape != b.shape or not np.array_equal(a, b):
             return False
     return True
+
+
+def same_arm(plant, controller, in_axes=(None, None, 0, None)):
+    """``True``/``False``: the plant's arm and the controller's nominal model are concretely equal in every
+    parameter (and neither is batched) / are not; ``None``: not concrete (traced)."""
+    if in_axes[0] is not None or in_axes[1] is not None:
+        return False
+    return concretely_equal(plant.arm, controller.surface.nominal)
 
 
 def resolve_same_arm(name, option, plant, controller, in_axes):
@@ -691,7 +697,7 @@ def simulate_arm_st_soa(plant, controller, task, disturbance, *, x0=None, in_axe
         raise ValueError(f"simulate_arm_st_soa: `sincos` must be 'poly' or 'lib', got {sincos!r}.")
     classic, runtime_classic = resolve_classic("simulate_arm_st_soa", classic, controller, runtime_classic)
     tricks = (sincos, bool(special_disturbance), bool(runtime_classic))
-    return _soa_jit(plant, controller, task, disturbance, x0, in_axes, B, cfg, "known" if classic else False,
+    return _soa_jit(plant, controller, task, disturbance, x0, in_axes, B, cfg, bool(classic),
                     remat, unroll, bool(stage_loop), bool(materialize), dtype, tricks,
                     resolve_fold(fold, plant, controller, in_axes))
 
@@ -766,12 +772,10 @@ def _soa_core(plant, controller, task, disturbance, x0, in_axes, B, cfg, classic
     x0m = x0m.astype(dtype)
 
     def reach_all(zl, sigma):
-        if classic == "known":
-            s1s, s2s = _st_powers_rt(list(sigma), lam, width, cb, True)
-        elif classic or not runtime_classic:
-            s1s, s2s = _st_powers(list(sigma), lam, width, classic, cb)
+        if classic or runtime_classic:  # no pow in the forward pass (known -1/2, or tested at run time)
+            s1s, s2s = _st_powers_rt(list(sigma), lam, width, cb, classic)
         else:
-            s1s, s2s = _st_powers_rt(list(sigma), lam, width, cb)
+            s1s, s2s = _st_powers(list(sigma), lam, width, False, cb)
         u = [-pj(k1, i) * s1s[i] + zl[i] for i in range(n)]
         zdot = [-pj(k2, i) * s2s[i] for i in range(n)]
         return u, zdot
@@ -820,8 +824,8 @@ def _soa_core(plant, controller, task, disturbance, x0, in_axes, B, cfg, classic
         ed = [ref_k[1, i] - qd[i] for i in range(n)]
         sigma = [ed[i] + pj(slope, i) * e[i] for i in range(n)]
         u, zdot = reach_all(zl, sigma)
-        v = [ref_k[2, i] + pj(slope, i) * ed[i] - u[i] for i in range(n)]
         kin_nom = _kinematics(nom, q, one, sincos=sincos)
+        v = [ref_k[2, i] + pj(slope, i) * ed[i] - u[i] for i in range(n)]
         tau_cmd = _materialize(_rnea(nom, kin_nom, qd, v), one)
         tau = [jnp.clip(tau_cmd[i], -tau_lim[i], tau_lim[i]) for i in range(n)]
 

@@ -139,11 +139,7 @@ def simulate_arm_st_pallas(plant, controller, task, disturbance, *, x0=None, in_
 def _same_kinematics(arm, nom):
     """True if the plant's and the controller's arms have concretely the same DH geometry (then the kernel
     reuses the controller's forward kinematics for the workspace metric)."""
-    for k in ("d", "a", "alpha", "theta_offset"):
-        a, b = _fa._concrete(getattr(arm, k)), _fa._concrete(getattr(nom, k))
-        if a is None or b is None or a.shape != b.shape or not np.array_equal(a, b):
-            return False
-    return True
+    return _fa.concretely_equal(arm, nom, ("d", "a", "alpha", "theta_offset")) is True
 
 
 def _pallas_core(plant, controller, task, disturbance, x0, in_axes, B, cfg, classic, same_kin, block, num_warps,
