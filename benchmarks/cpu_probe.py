@@ -76,8 +76,7 @@ def main(argv=None):
         for k in defaults:
             setattr(fa, k, v.get(k, defaults[k]))
         opts = dict(horizon=round(a.steps * 1e-3, 9), dt=1e-3, **{k: x for k, x in v.items() if not k.startswith("_")})
-        opts = mc.engine_options("fast", plant, ctrl, None, opts)  # as monte_carlo (the fold specification)
-        spec = mc._Spec(family, None, None, tuple(sorted(opts.items())), "fast")
+        spec = mc.chunk_spec("fast", plant, ctrl, family, opts)  # as monte_carlo builds it
         jax.clear_caches()  # module globals are not part of any cache key
         t0 = time.perf_counter()
         lowered = mc._chunk_jit.lower(spec, plant, ctrl, task, key, x0, idx, mesh)

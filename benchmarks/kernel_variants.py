@@ -5,8 +5,9 @@ disturbances -> kernel -> metrics), as benchmarks/run.py's ``job_throughput`` ti
         --variant '{"fold": false, "sincos": "lib", "runtime_classic": false}' --variant '{}'
 
 Each variant is a dict of options of ``stjax.simulate_batch(..., backend="pallas")`` (``block``, ``num_warps``,
-``sincos``, ``runtime_classic``, ``fold``: ``false`` for none, absent for monte_carlo's fold specification).
-Variant 0 is the reference of the agreement check. Writes ``$OUT/kernel_variants_<dtype>.json``.
+``sincos``, ``runtime_classic``, ``rsqrt``, ``fold``, ``classic``, ``same_arm``; ``fold``, ``classic`` and
+``same_arm`` absent: what monte_carlo decides on the host). Variant 0 is the reference of the agreement check.
+Writes ``--json`` (default ``$OUT/kernel_variants_<dtype>.json``).
 """
 
 from __future__ import annotations
@@ -54,9 +55,8 @@ def main(argv=None):
         idx = mc._place_indices(np.arange(B, dtype=mc._index_dtype()), sharding)
         calls, outs = [], []
         for i, v in enumerate(variants):
-            opts = mc.engine_options("pallas", plant, ctrl, None, dict(horizon=round(a.steps * 1e-3, 9), dt=1e-3,
-                                                                         **v))
-            spec = mc._Spec(cosine_family, None, None, tuple(sorted(opts.items())), "pallas")
+            spec = mc.chunk_spec("pallas", plant, ctrl, cosine_family,
+                                 dict(horizon=round(a.steps * 1e-3, 9), dt=1e-3, **v))
             t0 = time.perf_counter()
             try:
                 compiled = mc._chunk_jit.lower(spec, plant, ctrl, task, key, x0, idx, mesh).compile()

@@ -220,8 +220,8 @@ def job_throughput(job, base):
         opts["num_warps"] = job.get("num_warps", 4)
     if "fold" in job:
         opts["fold"] = job["fold"]
-    opts = mc.engine_options(engine, plant, ctrl, None, opts)  # as monte_carlo: the fold specification
-    spec = mc._Spec(family, None, None, tuple(sorted(opts.items())), engine)
+    spec = mc.chunk_spec(engine, plant, ctrl, family, opts)  # as monte_carlo builds it
+    opts = dict(spec.options)
     devices = jax.devices()[: job.get("devices", 1)]
     mesh = mc.batch_mesh(devices)
     sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))

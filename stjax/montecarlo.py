@@ -138,7 +138,8 @@ def engine_options(engine, plant, controller, plant_fn, opts) -> dict:
     """``opts`` plus what the chunk function's engine needs to know of the concrete values before they are traced:
     the fast path's and the kernel's fold specification (:func:`stjax.fast_arm.fold_spec`; the plant's part only
     without ``plant_fn``, whose realisations may move any parameter off zero), unless ``opts`` sets ``fold``; and
-    whether the reaching-law exponent is -1/2 (``classic``), unless ``opts`` sets it."""
+    whether the reaching-law exponent is -1/2 (``classic``), and for the kernel whether the plant's arm is the
+    controller's model (``same_arm``; not with ``plant_fn``), each unless ``opts`` sets it."""
     opts = dict(opts)
     if engine in ("fast", "pallas") and opts.get("fold", True) is True:
         opts["fold"] = _fold_spec(None if plant_fn is not None else plant, controller)
@@ -230,6 +231,14 @@ class _Spec(NamedTuple):
     plant_fn: Callable | None
     options: tuple
     backend: str
+
+
+def chunk_spec(engine, plant, controller, disturbance_fn, opts, *, initial_state_fn=None, plant_fn=None) -> _Spec:
+    """The static part of :func:`monte_carlo`'s chunk function for ``engine`` (``"fast"``, ``"pallas"`` or
+    ``"generic"``): the options plus what :func:`engine_options` learns from the concrete values. The benchmarks
+    build their chunk functions with it, exactly as :func:`monte_carlo` does."""
+    opts = engine_options(engine, plant, controller, plant_fn, opts)
+    return _Spec(disturbance_fn, initial_state_fn, plant_fn, tuple(sorted(opts.items())), engine)
 
 
 def _realisation_keys(key, indices):
@@ -548,8 +557,8 @@ def monte_carlo(
     in_axes = (0 if plant_fn is not None else None, None, 0, 0 if initial_state_fn is not None else None)
     resolved = resolve_backend(plant, controller, backend, disturbance=dist_shape, in_axes=in_axes,
                                prefer_kernel=devices[0].platform == "gpu", **opts)
-    spec = _Spec(disturbance_fn, initial_state_fn, plant_fn,
-                 tuple(sorted(engine_options(resolved, plant, controller, plant_fn, opts).items())), resolved)
+    spec = chunk_spec(resolved, plant, controller, disturbance_fn, opts, initial_state_fn=initial_state_fn,
+                      plant_fn=plant_fn)
     n_dev = len(devices)
     # Always a mesh, also of one device: then one device and several run the same per-device program.
     mesh = batch_mesh(devices)
