@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .numpy_loop import rk4_step
+
 _S = np.array([[2.0, 1.0], [1.0, 0.0]])  # dM/dq2 = -m2 l1 l2 sin(q2) _S
 
 
@@ -188,12 +190,7 @@ def closed_loop(p, refs, dist, x0, *, dt, Ts, c=(125.0, 75.0, 15.0), k1=40.0, k2
         tau, zdot, _ = controller(pn, x, refs[k], z, c=c, k1=k1, k2=k2, lam=lam)
         tau = np.clip(tau, -tau_max, tau_max)
         for i in range(n_sub):
-            ti = t + i * dt
-            a_ = f(x, ti, tau)
-            b_ = f(x + 0.5 * dt * a_, ti + 0.5 * dt, tau)
-            c_ = f(x + 0.5 * dt * b_, ti + 0.5 * dt, tau)
-            d_ = f(x + dt * c_, ti + dt, tau)
-            x = x + (dt / 6.0) * (a_ + 2.0 * b_ + 2.0 * c_ + d_)
+            x = rk4_step(f, x, t + i * dt, dt, tau)
         z = z + h * zdot
     return x, z, iae
 

@@ -96,6 +96,15 @@ def forward_dynamics(arm, q, qd, tau):
     return np.linalg.solve(L.T, np.linalg.solve(L, rhs))
 
 
+def rk4_step(f, x, t, dt, tau):
+    """One classical RK4 step of ``x' = f(x, t, tau)`` with ``tau`` held (the baselines' integrator)."""
+    a = f(x, t, tau)
+    b = f(x + 0.5 * dt * a, t + 0.5 * dt, tau)
+    c = f(x + 0.5 * dt * b, t + 0.5 * dt, tau)
+    d = f(x + dt * c, t + dt, tau)
+    return x + (dt / 6.0) * (a + 2.0 * b + 2.0 * c + d)
+
+
 def closed_loop(inverse_dynamics, forward_dynamics, refs, dist, x0, *, dt, k1=63.0, k2=1980.0, slope=2.9,
                 tau_max=2.5):
     """One realisation of the super-twisting loop (sampled at dt, RK4, the cosine disturbance), with the rigid-body
@@ -123,11 +132,7 @@ def closed_loop(inverse_dynamics, forward_dynamics, refs, dist, x0, *, dt, k1=63
         zdot = -k2 * np.sign(s)
         tau = np.clip(inverse_dynamics(q, qd, refs[k, 2] + slope * ed - u), -tau_max, tau_max)
         iae += np.abs(e)
-        a = f(x, t, tau)
-        b = f(x + 0.5 * dt * a, t + 0.5 * dt, tau)
-        c = f(x + 0.5 * dt * b, t + 0.5 * dt, tau)
-        d = f(x + dt * c, t + dt, tau)
-        x = x + (dt / 6.0) * (a + 2.0 * b + 2.0 * c + d)
+        x = rk4_step(f, x, t, dt, tau)
         z = z + dt * zdot
     return x, z, iae
 

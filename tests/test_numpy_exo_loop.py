@@ -18,6 +18,7 @@ import pytest  # noqa: E402
 
 import stjax  # noqa: E402
 from benchmarks import numpy_exo_loop as ne  # noqa: E402
+from benchmarks.run import _setup_exo, exo_family  # noqa: E402
 from stjax import montecarlo as mc  # noqa: E402
 
 DT, TS = 1e-3, 0.01
@@ -49,12 +50,9 @@ def test_hand_derivatives_match_autodiff(use_link_inertia):
 
 def test_closed_loop_matches_stjax():
     n_samples, n_real = 30, 2
-    plant = stjax.ExoskeletonPlant()
-    ctrl = stjax.exo_super_twisting()
-    task = stjax.SineJointTask(amplitude=np.deg2rad([-15.0, 20.0]), omega=np.full(2, 0.5), phase=np.zeros(2),
-                               offset=np.zeros(2))
+    _, plant, ctrl, task = _setup_exo("float64")  # the benchmark's configuration
     keys = jax.random.split(jax.random.PRNGKey(1), n_real)
-    dist = jax.vmap(stjax.SumOfSinesExoDisturbance.sample)(keys)
+    dist = jax.vmap(exo_family)(keys)
     x0 = np.asarray(mc.default_initial_state(plant, task))
     x0s = np.stack([x0, x0 + np.array([0.02, -0.03, 0.1, 0.0, 0.05, 0.0, 0.0, -0.1])])  # the second off the reference
     sol = stjax.simulate_batch(plant, ctrl, task, dist, x0=jnp.asarray(x0s), in_axes=(None, None, 0, 0),
