@@ -94,7 +94,7 @@ def reproduce_arm(out, *, horizon: float = HORIZON, log=_quiet, label=None) -> d
     # They are run (checks off) on a plant without torque limit, so that what diverges is the loop itself; with the
     # 2.5 N m limit the unstable sampled loop does not blow up but chatters between the limits.
     failures = {}
-    short = dict(horizon=0.5, dt=DT)
+    short = dict(horizon=0.5, dt=DT, transient_s=0.25)  # a window after the transient inside the short horizon
     unlimited = ManipulatorPlant(arm, tau_max=np.full(4, np.inf))
     for name, kwargs in {
         "PD+ sampled at Ts = 1 ms": dict(controller_mode="sampled"),
@@ -114,7 +114,7 @@ def reproduce_arm(out, *, horizon: float = HORIZON, log=_quiet, label=None) -> d
         "max_abs_error": np.asarray(sol.metrics["max_abs_error"]).tolist(),
         "saturation_fraction": np.asarray(sol.metrics["saturation_fraction"]).tolist()}
     paper_sign = SlidingModeController(ArmSlidingSurface(arm, 2.9), PaperSignSuperTwisting(63.0, 1980.0))
-    sol = simulate(plant, paper_sign, task, F, horizon=2.0, dt=DT, state_bound=1e2)
+    sol = simulate(plant, paper_sign, task, F, horizon=2.0, dt=DT, transient_s=1.0, state_bound=1e2)
     failures["ST with the paper's sign (omega' = -k2 sign(sigma))"] = {
         "diagnosis": "none at build time (it is a valid ST law with the wrong sign for this sigma)",
         "status": STATUS_NAMES[int(sol.status)], "fail_time_s": float(sol.fail_time),

@@ -26,6 +26,7 @@ from .exo_analysis import levant_from_fault, paper_surface_refusal, pid_linear_a
 from .exo_cases import case_metrics
 from .exo_figures import write_figures
 from .exo_report import _fmt, write_report
+from ..render import render_exo_gif
 from .exo_setting import (C_USED, DT, FAULT_GAIN, H_SINE, H_STEP, K1_PAPER, K2_PAPER, LAM_ISTSMC, LAM_STSMC,
                           LAMS_CASE3, PAPER_CLAIMS, PID_GAINS, SIMULATION_COUNT, SINE_AMP_DEG, SINE_OMEGA, STEP_DEG,
                           T_FAULT, TRANSIENT, TS, HoldingPID, run_batch, st_law, unbatch)
@@ -126,11 +127,12 @@ def reproduce_exo(out, *, horizon_step: float = H_STEP, horizon_sine: float = H_
         "load_average_1_5_15": [round(v, 2) for v in os.getloadavg()],
     }
     if figures:
-        log("exo: figures 3-7")
+        log("exo: figures 3-7 and the animation exo_case4_istsmc.gif")
         t_fig = time.perf_counter()
         lam_index = {l: i for i, l in enumerate(r.lam_all)}
         write_figures(out, r.sol_c1, r.sol_c1_pid, r.sol_a, r.sol_pid, r.sol_b, lam_index, len(r.lam_all),
                       r.gain_sets, t_fault, STEP_DEG * math.pi / 180.0)
+        _animation(out, r.plant.params, r.sol_a, lam_index[LAM_ISTSMC])
         timings["figures"] = round(time.perf_counter() - t_fig, 2)
     wall = time.perf_counter() - t_start
     metrics["wall_s"]["total"] = round(wall, 2)
@@ -138,6 +140,14 @@ def reproduce_exo(out, *, horizon_step: float = H_STEP, horizon_sine: float = H_
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     write_report(out, metrics, wall, horizon_step, horizon_sine, t_fault, label)
     return metrics
+
+
+def _animation(out, params, sol_sine, i):
+    """Case 4 (the healthy sine task) under ISTSMC at the paper's gains, the reference as a grey ghost, <= 48
+    frames: ``exo_case4_istsmc.gif``."""
+    traj = {k: np.asarray(sol_sine.trajectory[k][i]) for k in ("t", "q", "q_ref", "x")}
+    render_exo_gif(traj["q"], out / "exo_case4_istsmc.gif", params=params, theta_traj=traj["x"][:, 4:6],
+                   t=traj["t"], q_ref=traj["q_ref"], title="exoskeleton case 4: ISTSMC on the sine task")
 
 
 def summary_lines(metrics) -> list[str]:
