@@ -1,12 +1,12 @@
-"""Scratch probe for the CPU fast path (stjax.fast_arm): A/B timings of option variants, interleaved in one
-process, with the load average printed next to every number, and counts of what the optimised HLO contains.
+"""Scratch probe for the CPU fast path (``stjax.simulate_batch(..., backend="fast")``): A/B timings of option
+variants, interleaved in one process, with the load average printed next to every number, and counts of what the optimised HLO contains.
 
     python -m benchmarks.cpu_probe --devices 2 --dtype float64 \
         --variant '{}' --variant '{"sincos": "lib"}' --rounds 3 [--hlo]
 
 Each variant is a dict of extra options of ``stjax.simulate_batch(..., backend="fast")``. The timed function is
-the Monte Carlo chunk function (keys -> cosine disturbances -> closed loop -> metrics), as in benchmarks/run.py's
-``job_throughput``, sharded over ``--devices`` forced host devices (one per core).
+the Monte Carlo chunk function (keys -> cosine disturbances -> closed loop -> metrics), as in
+benchmarks/throughput.py's ``job_throughput``, sharded over ``--devices`` forced host devices (one per core).
 """
 
 from __future__ import annotations
@@ -38,21 +38,14 @@ def main(argv=None):
     flags += " " + a.xla_flags
     os.environ["XLA_FLAGS"] = flags.strip()
     import jax
-
-    if a.dtype == "float64":
-        jax.config.update("jax_enable_x64", True)
     import numpy as np
 
-    import stjax
+    from benchmarks.loops import arm_loop
+    from benchmarks.loops import cosine_family as family
     from stjax import montecarlo as mc
 
+    stjax, arm, plant, ctrl, task = arm_loop(a.dtype)
     variants = [json.loads(v) for v in (a.variant or ["{}"])]
-    arm = stjax.anthropomorphic_arm()
-    plant = stjax.ManipulatorPlant(arm)
-    ctrl = stjax.arm_super_twisting(arm)
-    task = stjax.arm_paper_task(arm)
-    def family(key):
-        return stjax.random_cosine_disturbance(key, 4)
 
     devices = jax.devices()[: a.devices]
     mesh = mc.batch_mesh(devices)
@@ -63,20 +56,13 @@ def main(argv=None):
           flush=True)
     calls = []
     outs = []
-    import stjax.fast_arm as fa
-
-    defaults = {k: getattr(fa, k) for v in variants for k in v if k.startswith("_")}
     labels = [json.dumps(v) for v in variants]
     for i, v in enumerate(variants):
         # "xla": {flag: value} are XLA compiler options for this variant's compile only
         xla_opts = v.get("xla")
         v = {k: x for k, x in v.items() if k != "xla"}
-        # keys starting with "_" set module globals of stjax.fast_arm while this variant is traced
-        for k in defaults:
-            setattr(fa, k, v.get(k, defaults[k]))
-        opts = dict(horizon=round(a.steps * 1e-3, 9), dt=1e-3, **{k: x for k, x in v.items() if not k.startswith("_")})
+        opts = dict(horizon=round(a.steps * 1e-3, 9), dt=1e-3, **v)
         spec = mc.chunk_spec("fast", plant, ctrl, family, opts)  # as monte_carlo builds it
-        jax.clear_caches()  # module globals are not part of any cache key
         t0 = time.perf_counter()
         compiled = mc.compile_chunk(spec, plant, ctrl, task, key, x0, a.batch, mesh, xla_opts or {})
         cs = time.perf_counter() - t0

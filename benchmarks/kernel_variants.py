@@ -1,5 +1,6 @@
 """A/B timings of the whole-loop GPU kernel's options through the Monte Carlo chunk function (keys -> cosine
-disturbances -> kernel -> metrics), as benchmarks/run.py's ``job_throughput`` times it, interleaved in one process.
+disturbances -> kernel -> metrics), as benchmarks/throughput.py's ``job_throughput`` times it, interleaved in one
+process.
 
     python -m benchmarks.kernel_variants --dtype float32 --batch 1048576 \
         --variant '{"fold": false, "sincos": "lib", "runtime_classic": false}' --variant '{}'
@@ -35,10 +36,10 @@ def main(argv=None):
         jax.config.update("jax_enable_x64", True)
     import numpy as np
 
-    from benchmarks.run import _setup, cosine_family
+    from benchmarks.loops import arm_loop, cosine_family
     from stjax import montecarlo as mc
 
-    stjax, arm, plant, ctrl, task = _setup(a.dtype)
+    stjax, arm, plant, ctrl, task = arm_loop(a.dtype)
     dev = jax.devices()[0]
     info = dict(device=getattr(dev, "device_kind", str(dev)), platform=dev.platform, jax_version=jax.__version__,
                 dtype=a.dtype, steps=a.steps, command="python -m benchmarks.kernel_variants " + " ".join(

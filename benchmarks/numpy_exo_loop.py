@@ -1,8 +1,8 @@
 """The exoskeleton's baseline a user writes without JAX: plain NumPy, a loop over realisations and a loop over time
 steps.
 
-The same closed loop as ``stjax.simulate`` for the benchmark suite's exo configuration (``benchmarks/run.py``'s
-``_setup_exo`` and ``EXO_OPTS``): the exoskeleton paper's ISTSMC (``stjax.exo_super_twisting()`` defaults: the
+The same closed loop as ``stjax.simulate`` for the benchmark suite's exo configuration (``benchmarks/loops.py``'s
+``exo_loop`` and ``EXO_OPTS``): the exoskeleton paper's ISTSMC (``stjax.exo_super_twisting()`` defaults: the
 fourth-order surface ``c = (125, 75, 15)``, ``k1 = 40``, ``k2 = 200``, ``lam = -0.3``, exact law) sampled with
 zero-order hold at ``Ts = 10 dt`` (its integrator state advanced by ``Ts * z_dot`` per sample), the flexible-joint
 plant integrated by RK4 at ``dt``, the sum-of-sines disturbance on the link side (``w1``) and the motor side

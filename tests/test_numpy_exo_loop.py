@@ -18,7 +18,7 @@ import pytest  # noqa: E402
 
 import stjax  # noqa: E402
 from benchmarks import numpy_exo_loop as ne  # noqa: E402
-from benchmarks.run import _setup_exo, exo_family  # noqa: E402
+from benchmarks.loops import exo_family, exo_loop  # noqa: E402
 from stjax import montecarlo as mc  # noqa: E402
 
 DT, TS = 1e-3, 0.01
@@ -50,7 +50,7 @@ def test_hand_derivatives_match_autodiff(use_link_inertia):
 
 def test_closed_loop_matches_stjax():
     n_samples, n_real = 30, 2
-    _, plant, ctrl, task = _setup_exo("float64")  # the benchmark's configuration
+    _, plant, ctrl, task = exo_loop("float64")  # the benchmark's configuration
     keys = jax.random.split(jax.random.PRNGKey(1), n_real)
     dist = jax.vmap(exo_family)(keys)
     x0 = np.asarray(mc.default_initial_state(plant, task))
