@@ -18,6 +18,23 @@ def _plt():
     return plt
 
 
+def _save(plt, fig, path, dpi):
+    """Lay out ``fig``, write it to ``path`` (its folder created) and close it."""
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+
+
+def _finish_joint_axes(plt, fig, axes, path, title, dpi, legend_fontsize, legend_ncol):
+    """The common end of a one-row-per-joint figure: legend on the top axis, time label on the bottom one, title,
+    then :func:`_save`."""
+    axes[0, 0].legend(fontsize=legend_fontsize, ncol=legend_ncol)
+    axes[-1, 0].set_xlabel("t [s]")
+    fig.suptitle(title)
+    _save(plt, fig, path, dpi)
+
+
 def plot_joint_series(path, t, series: dict, *, ylabel: str, title: str, logy=False, styles=None):
     """One subplot per joint; ``series`` maps a label to an array ``(n_t, n_dof)`` (or a ``(t, y)`` pair)."""
     plt = _plt()
@@ -32,13 +49,7 @@ def plot_joint_series(path, t, series: dict, *, ylabel: str, title: str, logy=Fa
             (ax.semilogy if logy else ax.plot)(tt, np.abs(yy) if logy else yy, label=label, **styles.get(label, {}))
         ax.set_ylabel(f"joint {j + 1}\n{ylabel}", fontsize=8)
         ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8, ncol=len(series))
-    axes[-1, 0].set_xlabel("t [s]")
-    fig.suptitle(title)
-    fig.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _finish_joint_axes(plt, fig, axes, path, title, 110, 8, len(series))
 
 
 def plot_series(path, t, series: dict, *, ylabel: str, title: str, logy=False):
@@ -53,10 +64,7 @@ def plot_series(path, t, series: dict, *, ylabel: str, title: str, logy=False):
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(title)
-    fig.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(plt, fig, path, 110)
 
 
 def plot_envelope(path, t, abs_error, *, title: str, ylabel: str = "|e| [rad]", quantiles=(0.05, 0.5, 0.95),
@@ -78,13 +86,7 @@ def plot_envelope(path, t, abs_error, *, title: str, ylabel: str = "|e| [rad]", 
             ax.axhline(threshold, color="tab:red", lw=0.8, ls="--", label=f"{threshold:g}")
         ax.set_ylabel(f"joint {j + 1}\n{ylabel}", fontsize=8)
         ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=7, ncol=4)
-    axes[-1, 0].set_xlabel("t [s]")
-    fig.suptitle(title)
-    fig.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _finish_joint_axes(plt, fig, axes, path, title, 100, 7, 4)
 
 
 def plot_distributions(path, values, *, xlabel: str, title: str, threshold=None, bins=40):
@@ -106,7 +108,4 @@ def plot_distributions(path, values, *, xlabel: str, title: str, threshold=None,
         ax.grid(alpha=0.3)
     axes[0, 0].set_ylabel("realisations")
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _save(plt, fig, path, 100)

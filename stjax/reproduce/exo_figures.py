@@ -55,6 +55,21 @@ def _panels(path, rows, *, title, xlabel="t [s]", vline=None, ncols=1, col_title
 _COL = {"PID": "tab:green", "STSMC": "tab:blue", "ISTSMC": "tab:red", "ref": "k"}
 
 
+def _joint_curves(runs, t, qref, j, d):
+    """Joint ``j``'s tracking (``q * d``, the reference dashed), error and torque curves for each run
+    ``{name: (solution, index)}``; a failed run is labelled with its failure time and its curves stop there."""
+    track = {"reference": (t, qref[:, j] * d, {"color": "k", "ls": "--"})}
+    err, torque = {}, {}
+    for n, (s, i) in runs.items():
+        tt, q = _masked(s, i, "q")
+        ft = float(s.fail_time[i])
+        lab = n + ("" if not np.isfinite(ft) else f" (fails {ft:.2f} s)")
+        track[lab] = (tt, q[:, j] * d, {"color": _COL[n]})
+        err[lab] = (tt, (qref - q)[:, j], {"color": _COL[n]})
+        torque[lab] = (tt, _masked(s, i, "tau")[1][:, j], {"color": _COL[n], "lw": 0.8})
+    return track, err, torque
+
+
 def write_figures(out, sol_c1, sol_c1_pid, sol_a, sol_pid, sol_b, lam_index, n_l, gain_sets, t_fault, target):
     d = 180.0 / math.pi
     iS, iI = lam_index[LAM_STSMC], lam_index[LAM_ISTSMC]
@@ -85,15 +100,7 @@ def write_figures(out, sol_c1, sol_c1_pid, sol_a, sol_pid, sol_b, lam_index, n_l
               "Levant 3L": {"STSMC": (sol_b, 2), "ISTSMC": (sol_b, 3)}}
     cols = []
     for title, runs in series.items():
-        track = {"reference": (t, qref[:, 1] * d, {"color": "k", "ls": "--"})}
-        err, torque = {}, {}
-        for n, (s, i) in runs.items():
-            tt, q = _masked(s, i, "q")
-            ft = float(s.fail_time[i])
-            lab = n + ("" if not np.isfinite(ft) else f" (fails {ft:.2f} s)")
-            track[lab] = (tt, q[:, 1] * d, {"color": _COL[n]})
-            err[lab] = (tt, (qref - q)[:, 1], {"color": _COL[n]})
-            torque[lab] = (tt, _masked(s, i, "tau")[1][:, 1], {"color": _COL[n], "lw": 0.8})
+        track, err, torque = _joint_curves(runs, t, qref, 1, d)
         cols.append([{"series": track, "ylabel": "q2 [deg]", "ylim": (-40, 55), "loc": "upper right"},
                      {"series": err, "ylabel": "|e2| [rad]", "logy": True, "ylim": (1e-8, 1e3), "loc": "upper left"},
                      {"series": torque, "ylabel": "τ2 [N m]", "ylim": (-10, 15), "loc": "upper left"}])
@@ -129,15 +136,7 @@ def write_figures(out, sol_c1, sol_c1_pid, sol_a, sol_pid, sol_b, lam_index, n_l
     runs = {"PID": (sol_pid, 0), "STSMC": (sol_a, iS), "ISTSMC": (sol_a, iI)}
     for j, fig in ((0, "fig6_case4_sine_joint1.png"), (1, "fig7_case4_sine_joint2.png")):
         amp = abs(SINE_AMP_DEG[j])
-        track = {"reference": (t, qref[:, j] * d, {"color": "k", "ls": "--"})}
-        err, torque = {}, {}
-        for n, (s, i) in runs.items():
-            tt, q = _masked(s, i, "q")
-            ft = float(s.fail_time[i])
-            lab = n + ("" if not np.isfinite(ft) else f" (fails {ft:.2f} s)")
-            track[lab] = (tt, q[:, j] * d, {"color": _COL[n]})
-            err[lab] = (tt, (qref - q)[:, j], {"color": _COL[n]})
-            torque[lab] = (tt, _masked(s, i, "tau")[1][:, j], {"color": _COL[n], "lw": 0.8})
+        track, err, torque = _joint_curves(runs, t, qref, j, d)
         tau_ref = np.asarray(sol_a.trajectory["tau"][iI])[:, j]
         _panels(out / fig, [
             {"series": track, "ylabel": f"q{j + 1} [deg]", "ylim": (-2 * amp, 2 * amp)},

@@ -4,8 +4,6 @@
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import numpy as np
 
 from .exo_setting import K2_PAPER, PAPER_CLAIMS, STEP_DEG
@@ -29,8 +27,23 @@ def rec(x, key="recovery_time_s"):
     return _fmt(x.get(key))
 
 
+_CONTROLLERS = ("PID", "STSMC", "ISTSMC")
+
+
+def _cells(*keys):
+    """Table cells: for each metric key, the formatted value of a run's metrics ("—" where absent)."""
+    return [lambda v, k=k: _fmt(v.get(k)) for k in keys]
+
+
+def _rows(entries, cells):
+    """Markdown table rows, one per ``(label, metrics)`` of ``entries``: the label, then ``cell(metrics)`` for each
+    of ``cells``."""
+    return "\n".join("| " + " | ".join([str(label)] + [cell(v) for cell in cells]) + " |" for label, v in entries)
+
+
 def _context(out, m, wall, h_step, h_sine, t_fault, label):
-    """Every value the sections print, derived once from the metrics."""
+    """Every value the sections print, derived once from the metrics, by name (each section takes the names it
+    prints as keywords)."""
     c1, c2, c3, c4 = m["case1"], m["case2"], m["case3"], m["case4"]
     ref = m["paper_surface_refusal"]
     pl = m["pid_linear_analysis"]
@@ -39,44 +52,31 @@ def _context(out, m, wall, h_step, h_sine, t_fault, label):
     gs = c2["gain_sets"]
     load = m["load_average_1_5_15"]
 
-
-    c1_rows = "\n".join(
-        f"| {n} | {_status(c1[n])} | {_fmt(c1[n].get('overshoot_pct'))} | {_fmt(c1[n].get('rise_time_10_90_s'))} | "
-        f"{_fmt(c1[n].get('time_to_track_2pct_s'))} | {_fmt(c1[n].get('time_to_track_5pct_s'))} | "
-        f"{_fmt(c1[n].get('steady_state_error'))} | {_fmt(c1[n]['peak_torque'])} | "
-        f"{_fmt(c1[n]['chattering_index_after_4s'])} |"
-        for n in ("PID", "STSMC", "ISTSMC"))
-    c1_sweep = "\n".join(
-        f"| {l} | {_fmt(v.get('time_to_track_2pct_s'))} | {_fmt(v.get('overshoot_pct'))} | "
-        f"{_fmt(v.get('steady_state_error'))} | {_fmt(v['peak_torque'])} |" for l, v in c1["lambda_sweep"].items())
+    c1_rows = _rows([(n, c1[n]) for n in _CONTROLLERS],
+                    [_status, *_cells("overshoot_pct", "rise_time_10_90_s", "time_to_track_2pct_s",
+                                      "time_to_track_5pct_s", "steady_state_error", "peak_torque",
+                                      "chattering_index_after_4s")])
+    c1_sweep = _rows(c1["lambda_sweep"].items(),
+                     _cells("time_to_track_2pct_s", "overshoot_pct", "steady_state_error", "peak_torque"))
     c2_names = [("PID", "PID, paper gains"), ("STSMC", "STSMC, paper gains"), ("ISTSMC", "ISTSMC, paper gains")] + [
         (f"{n}_{g}", f"{n}, Levant {'L' if g == 'levant_L' else '3L'} (k1 = {gs[g]['k1']:.4g}, k2 = {gs[g]['k2']:.4g})")
         for g in ("levant_L", "levant_3L") for n in ("STSMC", "ISTSMC")]
-    c2_rows = "\n".join(
-        f"| {label} | {_status(c2[k])} | {_fmt(c2[k].get('max_abs_error_4s_to_fault'))} | "
-        f"{_fmt(c2[k].get('max_abs_error_after_fault'))} | {_fmt(c2[k].get('time_of_peak_error_after_fault_s'))} | "
-        f"{rec(c2[k])} | {rec(c2[k], 'recovery_time_s_band_0.001')} | {_fmt(c2[k].get('final_abs_error_last_1s'))} | "
-        f"{_fmt(c2[k]['peak_torque'])} |"
-        for k, label in c2_names)
-    c2_nofault = "\n".join(
-        f"| {n}, Levant {'L' if g == 'levant_L' else '3L'} | {_status(c2[f'{n}_{g}_no_fault'])} | "
-        f"{_fmt(c2[f'{n}_{g}_no_fault']['max_abs_error_after_4s'])} | "
-        f"{_fmt(c2[f'{n}_{g}_no_fault']['chattering_index_after_4s'])} | "
-        f"{_fmt(c2[f'{n}_{g}_no_fault']['peak_torque'])} |"
-        for g in ("levant_L", "levant_3L") for n in ("STSMC", "ISTSMC"))
-    c3_rows = "\n".join(
-        f"| {l} | {_fmt(v['max_abs_error_after_4s'])} | {_fmt(v['iae_integral'])} | "
-        f"{_fmt(v['chattering_index_after_4s'])} | {_fmt(v['tau_hf_rms_after_4s'])} | {_fmt(v['peak_torque'])} |"
-        for l, v in c3["lambda_sweep"].items())
-    c3_fault = "\n".join(
-        f"| {l} | {_status(v)} | {_fmt(v.get('max_abs_error_after_fault'))} | {rec(v)} |"
-        for l, v in c3["lambda_sweep_with_fault"].items())
-    c4_rows = "\n".join(
-        f"| {n} | {_status(c4[n])} | {_fmt(c4[n]['max_abs_error_after_4s'])} | {_fmt(c4[n]['commutation_error'])} | "
-        f"{_fmt(c4[n]['rms_error_after_4s'])} | {_fmt(c4[n]['max_abs_error'])} | {_fmt(c4[n]['time_to_track_1e-3_s'])} | "
-        f"{_fmt(c4[n]['iae_integral'])} | {_fmt(c4[n]['peak_torque'])} | "
-        f"{_fmt(c4[n]['chattering_index_after_4s'])} | {_fmt(c4[n]['tau_hf_rms_after_4s'])} |"
-        for n in ("PID", "STSMC", "ISTSMC"))
+    c2_rows = _rows([(label, c2[k]) for k, label in c2_names],
+                    [_status, *_cells("max_abs_error_4s_to_fault", "max_abs_error_after_fault",
+                                      "time_of_peak_error_after_fault_s", "recovery_time_s",
+                                      "recovery_time_s_band_0.001", "final_abs_error_last_1s", "peak_torque")])
+    c2_nofault = _rows([(f"{n}, Levant {'L' if g == 'levant_L' else '3L'}", c2[f"{n}_{g}_no_fault"])
+                        for g in ("levant_L", "levant_3L") for n in ("STSMC", "ISTSMC")],
+                       [_status, *_cells("max_abs_error_after_4s", "chattering_index_after_4s", "peak_torque")])
+    c3_rows = _rows(c3["lambda_sweep"].items(),
+                    _cells("max_abs_error_after_4s", "iae_integral", "chattering_index_after_4s", "tau_hf_rms_after_4s",
+                           "peak_torque"))
+    c3_fault = _rows(c3["lambda_sweep_with_fault"].items(),
+                     [_status, *_cells("max_abs_error_after_fault", "recovery_time_s")])
+    c4_rows = _rows([(n, c4[n]) for n in _CONTROLLERS],
+                    [_status, *_cells("max_abs_error_after_4s", "commutation_error", "rms_error_after_4s",
+                                      "max_abs_error", "time_to_track_1e-3_s", "iae_integral", "peak_torque",
+                                      "chattering_index_after_4s", "tau_hf_rms_after_4s")])
     st1, ist1 = c1["STSMC"], c1["ISTSMC"]
     tr3 = c3["trend"]
     sw = c3["lambda_sweep"]
@@ -102,14 +102,10 @@ def _context(out, m, wall, h_step, h_sine, t_fault, label):
     ft = [np.inf if v["status"] == "ok" else v["fail_time_s"] for v in sweep_f.values()]
     fault_sweep += ("; the failure time grows with λ: " if np.all(np.diff(ft) >= 0) else "; failure times: ") + ", ".join(
         f"λ = {l}: {'ok' if v['status'] == 'ok' else _fmt(v['fail_time_s']) + ' s'}" for l, v in sweep_f.items())
-    return SimpleNamespace(**locals())
+    return dict(locals())
 
 
-def _header(c) -> str:
-    label = c.label
-    load = c.load
-    m = c.m
-    wall = c.wall
+def _header(*, label, load, m, wall, **_) -> str:
     return f"""# Exoskeleton paper reproduction (Zhang, Zhang & Sun 2023, cases 1–4)
 
 Command: `stjax reproduce exo --out {label}` (or `python -m experiments.reproduce_exo --out {label}`).
@@ -123,9 +119,7 @@ not borne out below, that is a statement about this model with these gains, not 
 """
 
 
-def _setting(c) -> str:
-    m = c.m
-    ref = c.ref
+def _setting(*, m, ref, **_) -> str:
     return f"""## Setting (all cases)
 
 - Plant: Table 1 (k = 2 N·m/rad, J = (1.42e−2, 1.08e−2) kg·m², m = (1.8, 1.1) kg, l = (0.35, 0.23) m, point-mass M, C,
@@ -151,14 +145,7 @@ def _setting(c) -> str:
 """
 
 
-def _case1(c) -> str:
-    c1 = c.c1
-    c1_rows = c.c1_rows
-    c1_sweep = c.c1_sweep
-    h_step = c.h_step
-    ist1 = c.ist1
-    st1 = c.st1
-    t_surface = c.t_surface
+def _case1(*, c1, c1_rows, c1_sweep, h_step, ist1, st1, t_surface, **_) -> str:
     return f"""## Case 1 — step on joint 2 (paper Fig. 4 → `fig4_case1_step_joint2.png`)
 
 Step of {STEP_DEG:g}° on joint 2 at t = 0 (the paper gives no amplitude), joint 1 held at 0, {h_step:g} s.
@@ -192,14 +179,7 @@ All λ with k1 = 40, k2 = 200:
 """
 
 
-def _case2(c) -> str:
-    c2 = c.c2
-    c2_nofault = c.c2_nofault
-    c2_rows = c.c2_rows
-    gs = c.gs
-    lev = c.lev
-    stsmc_3l = c.stsmc_3l
-    t_fault = c.t_fault
+def _case2(*, c2, c2_nofault, c2_rows, gs, lev, stsmc_3l, t_fault, **_) -> str:
     return f"""## Case 2 — +50 % actuator gain fault on joint 2 at {t_fault:g} s (paper Fig. 3 → `fig3_case2_fault_joint2.png`)
 
 Both joints on the case-4 sine (the paper does not state case 2's reference); from {t_fault:g} s joint 2's torque
@@ -246,11 +226,7 @@ k2 = {gs['levant_L']['k2']:.4g}; `levant_3L` (T = 1/3 s): k1 = {gs['levant_3L'][
 """
 
 
-def _case3(c) -> str:
-    c3_fault = c.c3_fault
-    c3_rows = c.c3_rows
-    fault_sweep = c.fault_sweep
-    tr3 = c.tr3
+def _case3(*, c3_fault, c3_rows, fault_sweep, tr3, **_) -> str:
     return f"""## Case 3 — λ ∈ {{−0.45, −0.3, −0.1}}, k1 = 40, k2 = 200 (paper Fig. 5 → `fig5_case3_lambda_joint2.png`)
 
 On the case-4 sine without a fault (the paper does not state case 3's reference). Chattering: total variation of τ
@@ -281,10 +257,7 @@ Paper: {PAPER_CLAIMS['case3']}
 """
 
 
-def _case4(c) -> str:
-    c4 = c.c4
-    c4_rows = c.c4_rows
-    h_sine = c.h_sine
+def _case4(*, c4, c4_rows, h_sine, **_) -> str:
     return f"""## Case 4 — both joints on the sine (paper Figs. 6, 7 → `fig6_case4_sine_joint1.png`, `fig7_case4_sine_joint2.png`)
 
 qr1 = −15 sin(0.5t)°, qr2 = 20 sin(0.5t)°, from rest at q = 0 (so ė(0) ≠ 0), {h_sine:g} s, no disturbance.
@@ -313,12 +286,7 @@ Paper: {PAPER_CLAIMS['case4']}
 """
 
 
-def _pid(c) -> str:
-    damping = c.damping
-    pid_paper = c.pid_paper
-    pid_search = c.pid_search
-    pl = c.pl
-    worst_rho = c.worst_rho
+def _pid(*, damping, pid_paper, pid_search, pl, worst_rho, **_) -> str:
     return f"""## Why the paper's PID cannot be reproduced in this model
 
 The PID acts on the link angle q through the motor torque, across a 2 N·m/rad spring (a non-collocated loop).
@@ -336,10 +304,7 @@ model as printed no PID comparison is possible, and every PID number in this rep
 """
 
 
-def _differences(c) -> str:
-    h_sine = c.h_sine
-    h_step = c.h_step
-    ref = c.ref
+def _differences(*, h_sine, h_step, ref, **_) -> str:
     return f"""## Differences from the paper, and their causes
 
 1. **Surface coefficients**: c = (50, 1, 1) is not Hurwitz (roots {', '.join(f"{r[0]:+.3f}{r[1]:+.3f}j" for r in ref['roots'])}),
@@ -359,5 +324,5 @@ def _differences(c) -> str:
 def write_report(out, m, wall, h_step, h_sine, t_fault, label=None):
     """Write ``out/report.md``; ``label`` is the folder named in the text (default ``out``)."""
     c = _context(out, m, wall, h_step, h_sine, t_fault, out if label is None else label)
-    text = "".join(section(c) for section in (_header, _setting, _case1, _case2, _case3, _case4, _pid, _differences))
+    text = "".join(section(**c) for section in (_header, _setting, _case1, _case2, _case3, _case4, _pid, _differences))
     (out / "report.md").write_text(text)

@@ -110,6 +110,23 @@ def _pct(x):
     return f"{100 * x:+.2f} %"
 
 
+# The super-twisting conditions in report order: name, kind, statement, reference.
+_ST_CONDITIONS = (
+    ("seeber_horn_2017", "sufficient", "k1 > sqrt(k2 + L) and k2 > L", SEEBER_HORN_2017),
+    ("levant_1998_condition", "sufficient", "k2 > L and k1^2 >= 4 L (k2 + L) / (k2 - L)", LEVANT_1998),
+    ("levant_1998_setting", "setting", "(k1, k2) = (1.5 sqrt(L), 1.1 L) within 2 %", LEVANT_1998),
+    ("k2_greater_than_L", "necessary", "k2 > L", "standard (phi = L sign(sigma))"),
+    ("worst_case_contraction", "necessary and sufficient (derived)",
+     "r(k1/sqrt(L), k2/L) < 1 under phi = L sign(dsigma/dt), i.e. k1 > k1_crit(k2)", _DERIVED),
+)
+
+
+def _st_conditions(holds, margins) -> tuple:
+    """The super-twisting conditions (:data:`_ST_CONDITIONS`) with their outcomes and margins, in report order."""
+    return tuple(STCondition(name, h, kind, statement, m, reference)
+                 for (name, kind, statement, reference), h, m in zip(_ST_CONDITIONS, holds, margins, strict=True))
+
+
 def st_stability_report(k1, k2, L, lam=-0.5) -> STStabilityReport:
     """Check super-twisting gains ``(k1, k2)`` against the perturbation bound ``L``; see :class:`STStabilityReport`.
 
@@ -134,21 +151,11 @@ def st_stability_report(k1, k2, L, lam=-0.5) -> STStabilityReport:
             f"st_stability_report: the exponent `lam` must be -0.5 (classic super-twisting) or lie in (-0.5, 0) "
             f"(ISTSMC), got {lam}."
         )
-    sh_stmt = "k1 > sqrt(k2 + L) and k2 > L"
-    lv_stmt = "k2 > L and k1^2 >= 4 L (k2 + L) / (k2 - L)"
-    set_stmt = "(k1, k2) = (1.5 sqrt(L), 1.1 L) within 2 %"
-    nec_stmt = "k2 > L"
-    wc_stmt = "r(k1/sqrt(L), k2/L) < 1 under phi = L sign(dsigma/dt), i.e. k1 > k1_crit(k2)"
     classic = lam == -0.5
     if not classic:
         na = (f"not applicable: lam = {lam:g} != -1/2 (ISTSMC); dz/dt = -k2 |s|^{1 + 2 * lam:g} sign(s) vanishes at "
               f"s = 0, so no finite-time rejection of |d phi/dt| <= L")
-        conds = (
-            STCondition("seeber_horn_2017", None, "sufficient", sh_stmt, na, SEEBER_HORN_2017),
-            STCondition("levant_1998_condition", None, "sufficient", lv_stmt, na, LEVANT_1998),
-            STCondition("levant_1998_setting", None, "setting", set_stmt, na, LEVANT_1998),
-            STCondition("k2_greater_than_L", None, "necessary", nec_stmt, na, "standard (phi = L sign(sigma))"),
-            STCondition("worst_case_contraction", None, "necessary and sufficient (derived)", wc_stmt, na, _DERIVED),
+        conds = _st_conditions([None] * len(_ST_CONDITIONS), [na] * len(_ST_CONDITIONS)) + (
             STCondition(
                 "unperturbed_finite_time", k1 > 0 and k2 > 0, "sufficient for phi = 0 only",
                 "k1 > 0 and k2 > 0",
@@ -184,14 +191,7 @@ def st_stability_report(k1, k2, L, lam=-0.5) -> STStabilityReport:
                 f"k1_crit = {kc:.5g}")
     else:
         wc_m = "k2 <= L: no k1 converges"
-    conds = (
-        STCondition("seeber_horn_2017", sh, "sufficient", sh_stmt, sh_m, SEEBER_HORN_2017),
-        STCondition("levant_1998_condition", lv, "sufficient", lv_stmt, lv_m, LEVANT_1998),
-        STCondition("levant_1998_setting", st, "setting", set_stmt, st_m, LEVANT_1998),
-        STCondition("k2_greater_than_L", nec, "necessary", nec_stmt, nec_m, "standard (phi = L sign(sigma))"),
-        STCondition("worst_case_contraction", bool(r < 1), "necessary and sufficient (derived)", wc_stmt, wc_m,
-                    _DERIVED),
-    )
+    conds = _st_conditions((sh, lv, st, nec, bool(r < 1)), (sh_m, lv_m, st_m, nec_m, wc_m))
     certified = sh or lv
     notes = ("classic super-twisting: the certificate is Seeber-Horn 2017 or Levant 1998 (both sufficient); "
              "the worst-case contraction is this library's derivation, reported for the margin to the true boundary.")
