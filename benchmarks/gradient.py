@@ -55,7 +55,7 @@ def job_grad(job, base):
         comp = time.perf_counter() - t0
         best, median, reps = machine.time_calls(c, (p0,), job.get("rep_budget_s", 5.0), max_reps=3)
         res[name] = dict(best_s=best, compile_s=comp, value=np.asarray(c(p0)).tolist(),
-                         xla_memory_bytes=machine.memory_bytes(c))
+                         xla_memory_bytes=mc.memory_bytes(c))
     g_fwd, g_rev = np.asarray(res["jacfwd"]["value"]), np.asarray(res["grad"]["value"])
     fwd = res["forward"]
     for name in ("jacfwd", "grad"):

@@ -109,15 +109,6 @@ def peak_memory():
     return out
 
 
-def memory_bytes(compiled) -> int | None:
-    """XLA's memory analysis of a compiled executable: arguments + outputs + temporaries."""
-    try:
-        m = getattr(compiled, "compiled", compiled).memory_analysis()
-        return int(m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes)
-    except Exception:
-        return None
-
-
 def time_calls(fn, args, budget_s, max_reps=5):
     """``(best, median, reps)`` seconds of ``fn(*args)`` after one warm-up call: up to ``max_reps`` calls, fewer
     once ``budget_s`` has passed."""
