@@ -112,6 +112,7 @@ from .control.conditioned import ConditionedArmST as ConditionedArmST
 from .integrators import integrator_step as integrator_step
 from .integrators import INTEGRATORS as INTEGRATORS
 from .metrics import MetricsState as MetricsState
+from .metrics import frozen_time as frozen_time
 from .metrics import Status as Status
 from .metrics import STATUS_NAMES as STATUS_NAMES
 from .metrics import summarize as summarize

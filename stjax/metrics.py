@@ -199,6 +199,15 @@ def finalize_status(status, fail_time, lost_time, joint_axis=-1):
             jnp.where(lost, lost_time, fail_time))
 
 
+def frozen_time(status, fail_time):
+    """On the host, per realisation: the time from which its state and metrics are frozen -- ``fail_time`` for a
+    failure (non-finite state, state bound), ``inf`` otherwise. A ``lost_tracking`` realisation keeps running to the
+    end of the horizon (its ``fail_time`` is the first time it lost track), so its trajectory is valid throughout."""
+    status, fail_time = np.asarray(status), np.asarray(fail_time, dtype=float)
+    failed = np.isin(status, [s.value for s in _FAILURES])
+    return np.where(failed, fail_time, np.inf)
+
+
 def summarize(sol, *, quantiles=(0.05, 0.5, 0.95), cvar_alpha=0.9) -> dict:
     """Aggregate a batch of solutions (leading batch axis) over the realisations that completed (``ok`` and
     ``lost_tracking``: their metrics are valid; failed ones are frozen and left out).

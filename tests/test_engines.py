@@ -85,6 +85,21 @@ def test_monte_carlo_counts_lost_tracking(loop):
     assert "iae_sum" in s["metrics"]  # completed realisations are aggregated
 
 
+def test_lost_tracking_run_goes_on_and_is_not_frozen(loop):
+    """A realisation that loses track keeps being simulated (its fail_time is when it lost track); only failures
+    freeze: stjax.frozen_time gives inf for it and the failure time for a failure."""
+    plant, ctrl, task = loop
+    sol = stjax.simulate(plant, ctrl, task, horizon=0.01, dt=1e-3, integrator="euler", transient_s=0.002,
+                         lost_tracking_bound=1e-12, record_every=1,
+                         x0=stjax.montecarlo.default_initial_state(plant, task) + jnp.r_[jnp.full(4, 0.01), jnp.zeros(4)])
+    assert stjax.STATUS_NAMES[int(sol.status)] == "lost_tracking" and float(sol.fail_time) == pytest.approx(0.002)
+    q, t = np.asarray(sol.trajectory["q"]), np.asarray(sol.trajectory["t"])
+    assert np.all(np.abs(np.diff(q[t > 0.003], axis=0)).max(axis=1) > 0)  # still moving after it lost track
+    assert stjax.frozen_time(sol.status, sol.fail_time) == np.inf
+    status = np.array([stjax.Status.OK, stjax.Status.NONFINITE, stjax.Status.BOUND, stjax.Status.LOST_TRACKING])
+    np.testing.assert_array_equal(stjax.frozen_time(status, [np.inf, 1.0, 2.0, 3.0]), [np.inf, 1.0, 2.0, np.inf])
+
+
 def test_empty_after_transient_window_is_nan_with_a_warning(loop):
     plant, ctrl, task = loop
     with pytest.warns(RuntimeWarning, match=r"transient_s = 5 s .* horizon 0.003 s"):

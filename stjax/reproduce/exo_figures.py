@@ -6,13 +6,14 @@ import math
 
 import numpy as np
 
+from ..metrics import frozen_time
 from .exo_setting import FAULT_GAIN, K1_PAPER, K2_PAPER, LAM_ISTSMC, LAM_STSMC, LAMS_CASE3, SINE_AMP_DEG, STEP_DEG
 
 def _masked(sol, i, key, fail_time=None):
     tr = sol.trajectory
     t = np.asarray(tr["t"][i])
     y = np.array(tr[key][i], dtype=float)
-    ft = float(sol.fail_time[i]) if fail_time is None else fail_time
+    ft = float(frozen_time(sol.status[i], sol.fail_time[i])) if fail_time is None else fail_time
     y[t >= ft] = np.nan
     return t, y
 
@@ -62,7 +63,7 @@ def _joint_curves(runs, t, qref, j, d):
     err, torque = {}, {}
     for n, (s, i) in runs.items():
         tt, q = _masked(s, i, "q")
-        ft = float(s.fail_time[i])
+        ft = float(frozen_time(s.status[i], s.fail_time[i]))
         lab = n + ("" if not np.isfinite(ft) else f" (fails {ft:.2f} s)")
         track[lab] = (tt, q[:, j] * d, {"color": _COL[n]})
         err[lab] = (tt, (qref - q)[:, j], {"color": _COL[n]})
@@ -85,7 +86,7 @@ def write_figures(out, sol_c1, sol_c1_pid, sol_a, sol_pid, sol_b, lam_index, n_l
         track[n] = (tt, q[:, 1] * d, {"color": _COL[n]})
         err[n] = (tt, e[:, 1], {"color": _COL[n]})
         torque[n] = (tt, _masked(s, i, "tau")[1][:, 1], {"color": _COL[n]})
-    pid_fail = float(sol_c1_pid.fail_time[0])
+    pid_fail = float(frozen_time(sol_c1_pid.status[0], sol_c1_pid.fail_time[0]))
     _panels(out / "fig4_case1_step_joint2.png", [
         {"series": track, "ylabel": "q2 [deg]", "ylim": (-5, 1.4 * STEP_DEG)},
         {"series": err, "ylabel": "|e2| [rad]", "logy": True, "ylim": (1e-9, 10)},

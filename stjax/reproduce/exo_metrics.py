@@ -9,6 +9,7 @@ import math
 import numpy as np
 
 from .. import STATUS_NAMES
+from ..metrics import LOST_TRACKING_BOUND, frozen_time
 from .exo_setting import COMMUTATION_HALF_WINDOW, RECOVERY_BANDS, SINE_OMEGA, TRANSIENT
 
 def json_float(x):
@@ -69,11 +70,12 @@ def _base_metrics(sol, *, controller, gains):
     t = np.asarray(tr["t"])
     e = np.asarray(tr["q_ref"]) - np.asarray(tr["q"])
     tau = np.asarray(tr["tau"])
-    fail_time = float(sol.fail_time)
+    fail_time = float(sol.fail_time)  # a failure's time, or when it lost track (the run then goes on)
+    frozen = float(frozen_time(sol.status, sol.fail_time))
     status = STATUS_NAMES[int(sol.status)]
-    valid = _valid_mask(t, fail_time)
+    valid = _valid_mask(t, frozen)
     after = valid & (t >= TRANSIENT)
-    failed_before_transient = fail_time <= TRANSIENT
+    failed_before_transient = frozen <= TRANSIENT
     out = {
         "controller": controller,
         "gains": gains,
@@ -90,7 +92,10 @@ def _base_metrics(sol, *, controller, gains):
         "reaching_time_s": json_float(m["reaching_time"]),
         "rms_error_after_4s": json_float(np.sqrt(np.mean(e[after] ** 2, axis=0))) if after.any() else [None, None],
     }
-    if status != "ok":
+    if status == "lost_tracking":
+        out["note"] = (f"lost track at t = {fail_time:.3g} s (|e| above {LOST_TRACKING_BOUND:g} rad after the "
+                       f"transient); the run went on to the end and the metrics cover all of it")
+    elif status != "ok":
         out["note"] = (f"run failed ({status}) at t = {fail_time:.3g} s; metrics cover only t < {fail_time:.3g} s"
                        + ("; no samples after 4 s, so max_abs_error_after_4s is null" if failed_before_transient
                           else ""))
@@ -101,7 +106,7 @@ def step_metrics(sol, *, controller, gains, target, joint=1):
     out, t, e, tau, valid = _base_metrics(sol, controller=controller, gains=gains)
     q = np.asarray(sol.trajectory["q"])[:, joint]
     amp = target
-    if not np.isfinite(float(sol.fail_time)):
+    if not np.isfinite(float(frozen_time(sol.status, sol.fail_time))):
         y = q / amp  # normalised response, 0 -> 1
 
         def settle(band):
@@ -144,17 +149,18 @@ def sine_metrics(sol, *, controller, gains, horizon, t_fault=None):
     )
     out["time_to_track_1e-3_s"] = json_float(_first_time_inside(t, e, valid, 1e-3, t_end=t_fault))
     if t_fault is not None:
+        frozen = float(frozen_time(sol.status, sol.fail_time))
         pre = valid & (t >= TRANSIENT) & (t < t_fault)
         post = valid & (t >= t_fault)
         out["max_abs_error_4s_to_fault"] = json_float(np.max(np.abs(e[pre]), axis=0)) if pre.any() else None
         out["max_abs_error_after_fault"] = json_float(np.max(np.abs(e[post]), axis=0)) if post.any() else None
         out["time_of_peak_error_after_fault_s"] = (
             json_float(t[post][np.argmax(np.abs(e[post]), axis=0)]) if post.any() else None)
-        out["recovery_time_s"] = _recovery_time(t, e, float(sol.fail_time), t_fault, RECOVERY_BANDS[0])
+        out["recovery_time_s"] = _recovery_time(t, e, frozen, t_fault, RECOVERY_BANDS[0])
         for band in RECOVERY_BANDS[1:]:
-            out[f"recovery_time_s_band_{band:g}"] = _recovery_time(t, e, float(sol.fail_time), t_fault, band)
+            out[f"recovery_time_s_band_{band:g}"] = _recovery_time(t, e, frozen, t_fault, band)
         out["final_abs_error_last_1s"] = (json_float(np.max(np.abs(e[valid & (t >= t[-1] - 1.0)]), axis=0))
-                                          if np.isinf(float(sol.fail_time)) else None)
+                                          if np.isinf(frozen) else None)
     return out
 
 

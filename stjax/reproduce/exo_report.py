@@ -23,6 +23,14 @@ def _status(m):
     return m["status"] if m["status"] == "ok" else f"**{m['status']} at {m['fail_time_s']:.3g} s**"
 
 
+def _sweep_outcome(v):
+    if v["status"] == "ok":
+        return "ok"
+    if v["status"] == "lost_tracking":
+        return f"bounded, lost track at {_fmt(v['fail_time_s'])} s"
+    return _fmt(v["fail_time_s"]) + " s"
+
+
 def rec(x, key="recovery_time_s"):
     return _fmt(x.get(key))
 
@@ -96,12 +104,12 @@ def _context(out, m, wall, h_step, h_sine, t_fault, label):
     else:
         stsmc_3l = f"is {_status(stl)}"
     sweep_f = c3["lambda_sweep_with_fault"]
-    bounded = [l for l, v in sweep_f.items() if v["status"] == "ok"]
+    bounded = [l for l, v in sweep_f.items() if v["status"] in ("ok", "lost_tracking")]
     fault_sweep = (f"with k1 = 40, k2 = 200 only λ ∈ {{{', '.join(bounded)}}} stays bounded" if bounded
                    else "with k1 = 40, k2 = 200 no λ stays bounded")
-    ft = [np.inf if v["status"] == "ok" else v["fail_time_s"] for v in sweep_f.values()]
+    ft = [np.inf if v["status"] in ("ok", "lost_tracking") else v["fail_time_s"] for v in sweep_f.values()]
     fault_sweep += ("; the failure time grows with λ: " if np.all(np.diff(ft) >= 0) else "; failure times: ") + ", ".join(
-        f"λ = {l}: {'ok' if v['status'] == 'ok' else _fmt(v['fail_time_s']) + ' s'}" for l, v in sweep_f.items())
+        f"λ = {l}: {_sweep_outcome(v)}" for l, v in sweep_f.items())
     return dict(locals())
 
 
