@@ -39,7 +39,7 @@ def write_report(out, m, wall, label=None):
                           f"Diagnosis before running: {f['diagnosis']}")
         if "with_2.5Nm_limit" in f:
             w = f["with_2.5Nm_limit"]
-            fail_lines.append(f"  With the 2.5 N·m limit it stays `{w['status']}` but chatters between the limits: "
+            fail_lines.append(f"  With the 2.5 N·m limit it does not blow up (status `{w['status']}`) but chatters between the limits: "
                               f"max |e| {fmt(w['max_abs_error'])} rad, saturated "
                               f"{fmt(w['saturation_fraction'])} of the samples.")
     text = f"""# Arm paper reproduction (Ibarra et al. 2022)
@@ -109,5 +109,13 @@ Ours: the paper's definition (sum over the 19 000 samples) / the time-integral f
    the paper: "bounded by 0.05 rad"); ST's IAE is below PD+'s on every joint; ST's control is continuous and peaks at
    {max(st['peak_torque']):.2f} N·m.
 7. **Friction** B = 0.1668e−9 N·m·s/rad as printed (negligible; probably a unit slip in the paper).
+
+## The arm moving
+
+`arm_st.gif`: the arm under super-twisting on the paper's task (the reference as a grey ghost), 48 frames over the
+whole horizon, drawn by `stjax.render_arm_gif` (MuJoCo's offscreen renderer when `MUJOCO_GL` is `egl` or
+`osmesa`, matplotlib's 3-D renderer otherwise).
+
+![the arm under super-twisting](arm_st.gif)
 """
     (out / "report.md").write_text(text)

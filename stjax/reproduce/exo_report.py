@@ -95,8 +95,10 @@ def _context(out, m, wall, h_step, h_sine, t_fault, label):
     resp = (1 + 5 * tg + 12.5 * tg**2) * np.exp(-5 * tg)
     t_surface = float(tg[np.nonzero(resp > 0.02)[0][-1] + 1])
     stl = c2["STSMC_levant_3L"]
-    if stl["status"] == "ok":
-        stsmc_3l = (f"stays bounded; its error re-enters the 1e−2 rad band after {rec(stl)} s (null: not by the end) "
+    if stl["status"] in ("ok", "lost_tracking"):
+        lost = (f" (it loses track at {_fmt(stl['fail_time_s'])} s: |e| above 0.1 rad after the fault)"
+                if stl["status"] == "lost_tracking" else "")
+        stsmc_3l = (f"stays bounded{lost}; its error re-enters the 1e−2 rad band after {rec(stl)} s (null: not by the end) "
                     f"and is {_fmt(stl.get('final_abs_error_last_1s'))} rad in the last second, against "
                     f"{_fmt(c2['ISTSMC_levant_3L'].get('final_abs_error_last_1s'))} rad for ISTSMC with the same "
                     f"gains and {_fmt(c2['STSMC_levant_3L_no_fault']['max_abs_error_after_4s'])} rad for STSMC "
