@@ -1,5 +1,5 @@
-"""One self-contained HTML report from the demo's stage results: figures embedded as base64 PNG, tables with a
-sentence per column, and every table also written as JSON (``tables/NAME.json``)."""
+"""One self-contained HTML report from the demo's stage results: figures embedded as base64 PNG or GIF (animated),
+tables with a sentence per column, and every table also written as JSON (``tables/NAME.json``)."""
 
 from __future__ import annotations
 
@@ -49,7 +49,8 @@ def write_report(out, title, intro, results, not_yet, footer) -> None:
         parts += [_table(n, t) for n, t in res.tables.items()]
         for fname, caption in res.figures.items():
             b64 = base64.b64encode((out / fname).read_bytes()).decode()
-            parts.append(f"<figure><img alt='{html.escape(fname)}' src='data:image/png;base64,{b64}'>"
+            mime = "image/gif" if str(fname).lower().endswith(".gif") else "image/png"
+            parts.append(f"<figure><img alt='{html.escape(fname)}' src='data:{mime};base64,{b64}'>"
                          f"<figcaption>{html.escape(caption)} <small>({html.escape(fname)})</small></figcaption>"
                          f"</figure>")
     for name, text in not_yet.items():

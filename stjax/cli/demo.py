@@ -3,9 +3,12 @@
 Stages (one progress line each, with the elapsed time, on stderr):
   arm          the arm paper's PD+ against super-twisting at a short horizon, and the ST gains' certificate;
   monte_carlo  >= 1000 realisations of the random-phase family F = -A cos(2t + 0.5q + 0.2qd + phi) through
-               stjax.monte_carlo: IAE distributions, the error envelope, the tracking-loss rate;
+               stjax.monte_carlo: IAE distributions, the error envelope, the tracking-loss rate, and a realisation
+               that lost tracking drawn beside one that tracks;
+  tuning       a short `stjax tune arm-st` run: the tuned gains' certificate, and the paper's gains against the
+               tuned ones on the same held-out realisations (IAE, tracking-loss rate, chattering);
   exo          the exoskeleton paper's case 4 (ISTSMC, STSMC beside it).
-(Gain tuning is not yet in this version; the report says so.)
+The arm is drawn following the task (an animated GIF and a still PNG).
 
 Writes DIR/report.html (self-contained: figures embedded, every number's meaning in a sentence), DIR/demo.json
 (every stage's numbers and the configuration), DIR/tables/*.json (one per table), the figures as PNG and
@@ -27,7 +30,8 @@ import time
 
 from ._common import CliError, Progress, check_output_folder, output_folder
 
-HELP = "the main job: arm PD+ vs ST, a 1000-realisation Monte Carlo, exoskeleton case 4 -> report.html"
+HELP = ("the main job: arm PD+ vs ST, a 1000-realisation Monte Carlo, a short gain tuning, exoskeleton case 4 "
+        "-> report.html")
 
 
 def add_arguments(p):
@@ -57,6 +61,21 @@ def _to_toml(cfg) -> str:
                      for t, table in cfg.items())
 
 
+def scale(cfg) -> dict:
+    """The scale of each stage in words (written into demo.json and the report)."""
+    a, mc, tu, x = cfg["arm"], cfg["monte_carlo"], cfg["tuning"], cfg["exo"]
+    per_it = (2 * tu["n_pairs"] + 1) * tu["train_batch"]
+    return {
+        "arm": f"PD+ and ST, one run each, the first {a['horizon_s']:g} s of the 19 s task, dt = {a['dt']:g} s",
+        "monte_carlo": f"{mc['realisations']} realisations x {mc['horizon_s']:g} s at dt = {a['dt']:g} s "
+                       f"({mc['envelope_realisations']} of them re-simulated with trajectories for the envelope)",
+        "tuning": (f"{tu['iterations']} iterations x {per_it} rollouts of {tu['train_horizon_s']:g} s, then 3 "
+                   f"designs x {tu['heldout_n']} held-out realisations x {tu['heldout_horizon_s']:g} s")
+        if tu["enabled"] else "off",
+        "exo": f"STSMC and ISTSMC, {x['horizon_s']:g} s" if x["enabled"] else "off",
+    }
+
+
 def cli_main(args) -> int:
     from . import _html
     from .demo_config import check_task_reachable
@@ -67,7 +86,7 @@ def cli_main(args) -> int:
     stages = {name: fn for name, (fn, enabled) in STAGES.items() if enabled(cfg)}
     progress = Progress(len(stages), prog="stjax demo")
     load0 = os.getloadavg()
-    results, walls = {}, {}
+    results, walls, loads = {}, {}, {}
     with output_folder(args.out, prog="stjax demo") as tmp:
         (tmp / "config.toml").write_text(_to_toml(cfg))
         for name, fn in stages.items():
@@ -75,23 +94,28 @@ def cli_main(args) -> int:
             with progress.stage(name):
                 results[name] = fn(cfg, tmp, progress.say)
             walls[name] = round(time.perf_counter() - t, 2)
+            loads[name] = round(os.getloadavg()[0], 2)
         wall = progress.elapsed
-        env = {"wall_s": round(wall, 2), "stage_wall_s": walls, "cpu_count": os.cpu_count(),
+        env = {"wall_s": round(wall, 2), "stage_wall_s": walls, "stage_end_load_average_1min": loads,
+               "cpu_count": os.cpu_count(),
                "load_average_1_5_15_at_start": [round(v, 2) for v in load0],
                "load_average_1_5_15_at_end": [round(v, 2) for v in os.getloadavg()],
                "python": platform.python_version(), "machine": platform.machine()}
-        summary = {"config": cfg, "stages": {n: {"title": r.title, "summary": r.summary, **r.data}
+        summary = {"config": cfg, "scale": scale(cfg), "stages": {n: {"title": r.title, "summary": r.summary, **r.data}
                                              for n, r in results.items()},
                    "not_yet_in_this_version": NOT_YET, "run": env}
         (tmp / "demo.json").write_text(json.dumps(summary, indent=1))
         _html.write_tables(tmp, results)
+        busy = (" (above the core count: other jobs shared the machine and the times are longer than alone)"
+                if max(load0[0], os.getloadavg()[0]) > (os.cpu_count() or 1) else "")
         intro = (f"<p>Command: <code>stjax demo --out {args.out}"
                  f"{' --config ' + str(args.config) if args.config else ''}</code>. Wall time {wall:.1f} s "
                  f"(compilation included) on {os.cpu_count()} CPU cores; load average {load0[0]:.2f} at the start "
-                 f"and {os.getloadavg()[0]:.2f} at the end (above the core count: other jobs shared the machine and "
-                 f"the times are longer than alone). Float64. The configuration used is in "
+                 f"and {os.getloadavg()[0]:.2f} at the end{busy}. Float64. Scale: "
+                 f"{'; '.join(f'{k}: {v}' for k, v in scale(cfg).items())}. The configuration used is in "
                  f"<code>config.toml</code>; every number below is also in <code>demo.json</code>.</p>")
-        footer = (f"<p><small>Stages and wall times [s]: {', '.join(f'{k} {v:.1f}' for k, v in walls.items())}."
+        footer = (f"<p><small>Stages, wall times [s] and the 1-minute load average at each stage's end: "
+                  f"{', '.join(f'{k} {v:.1f} (load {loads[k]:.1f})' for k, v in walls.items())}."
                   f"</small></p>")
         _html.write_report(tmp, "stjax demo: super-twisting control of the arm paper's arm and the exoskeleton",
                            intro, results, NOT_YET, footer)

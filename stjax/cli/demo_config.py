@@ -51,6 +51,10 @@ TABLES = {
            "F = -0.8 cos(2t + 0.5q + 0.2qd) N m per joint, and the certificate of the ST gains.",
     "monte_carlo": "A Monte Carlo batch of the ST loop under the random-phase family "
                    "F = -A cos(2t + 0.5q + 0.2qd + phi), phi ~ U[0, 2 pi), A ~ U[0, amplitude_max] per joint.",
+    "tuning": "A short gain tuning of the arm's super-twisting controller (`stjax tune arm-st`: per-joint k1, k2 "
+              "and surface slope, certified by construction for the random-phase family's worst-case L, at the "
+              "2.5 N m limit), then the tuned gains, the paper's and the tuner's start on the same held-out "
+              "realisations. The tuner's other settings are its defaults (docs/tuning.md).",
     "exo": "The exoskeleton paper's case 4: both joints on qr = (-15, 20) sin(0.5 t) deg, from rest, ISTSMC "
            "sampled at Ts = 0.01 s (STSMC beside it).",
 }
@@ -78,6 +82,17 @@ KEYS = [
         "the transient exceeds this on any joint [rad] (a failed realisation counts as lost)", low_open=True),
     Key("monte_carlo", "envelope_realisations", 64, 1, 4096, "realisations (the first ones of the batch) whose "
         "trajectories are recorded for the error-envelope figure; <= realisations"),
+    Key("tuning", "enabled", True, doc="run the gain-tuning stage"),
+    Key("tuning", "iterations", 8, 1, 10_000, "optimiser iterations (Adam on the antithetic zeroth-order gradient)"),
+    Key("tuning", "train_batch", 16, 1, 4096, "realisations of the random-phase family per iteration"),
+    Key("tuning", "n_pairs", 2, 1, 256, "antithetic direction pairs per iteration: (2 n_pairs + 1) x train_batch "
+        "rollouts per iteration"),
+    Key("tuning", "train_horizon_s", 1.0, 0.01, 19.0, "simulated time of each training rollout [s] (dt = 1 ms)"),
+    Key("tuning", "heldout_n", 256, 1, 1_000_000, "held-out realisations every design is re-simulated on"),
+    Key("tuning", "heldout_horizon_s", 6.0, 5.0, 19.0, "simulated time of each held-out realisation [s]; its "
+        "'after transient' metrics start at 5 s", low_open=True),
+    Key("tuning", "seed", 0, 0, 2**31 - 1, "PRNG seed of the training batches"),
+    Key("tuning", "heldout_seed", 1000, 0, 2**31 - 1, "PRNG seed of the held-out realisations; != seed"),
     Key("exo", "enabled", True, doc="run the exoskeleton stage"),
     Key("exo", "horizon_s", 15.0, 0.0, 60.0, "simulated time [s] (the paper's case 4: 15 s)", low_open=True),
     Key("exo", "transient_s", 4.0, 0.0, None, "'after transient' metrics from this time on [s]; < horizon_s"),
@@ -154,11 +169,15 @@ _DOC_TAIL = """
 ## Example
 
 ```toml
-# a quicker run: 256 realisations, a 2 s horizon, no exoskeleton
+# a quicker run: 256 realisations, a 2 s horizon, a shorter tuning, no exoskeleton
 [monte_carlo]
 realisations = 256
 horizon_s = 2.0
 transient_s = 0.5
+
+[tuning]
+iterations = 4
+heldout_n = 64
 
 [exo]
 enabled = false
@@ -205,7 +224,8 @@ def _read(path) -> dict:
         except tomllib.TOMLDecodeError as e:
             raise CliError(f"--config {path}: not valid TOML: {e} (a .json file is read as JSON)") from None
     if not isinstance(data, dict):
-        raise CliError(f"--config {path}: the top level must be a table of tables ([arm], [monte_carlo], [exo])")
+        raise CliError(f"--config {path}: the top level must be a table of tables "
+                       f"({', '.join(f'[{t}]' for t in TABLES)})")
     return data
 
 
@@ -269,6 +289,10 @@ def validate(data: dict, src="config") -> dict:
     if mc["envelope_realisations"] > mc["realisations"]:
         raise CliError(f"{src}: monte_carlo.envelope_realisations = {mc['envelope_realisations']} exceeds "
                        f"monte_carlo.realisations = {mc['realisations']}; allowed: <= realisations")
+    tu = cfg["tuning"]
+    if tu["heldout_seed"] == tu["seed"]:
+        raise CliError(f"{src}: tuning.heldout_seed = {tu['heldout_seed']} equals tuning.seed: the held-out "
+                       f"realisations would be the training ones; allowed: heldout_seed != seed")
     return cfg
 
 

@@ -1,7 +1,7 @@
 """The stages of ``stjax demo``. Each is ``stage(cfg, out, say) -> StageResult`` over the public API; the demo runs
-them in the order of ``STAGES`` and the report lays out their tables and figures. A stage is added as one function
-and one line of ``STAGES`` (the gain-tuning stage lands this way when the tuner does; until then ``NOT_YET`` says
-so in the report)."""
+them in the order of ``STAGES`` and the report lays out their tables and figures (PNG and GIF files of the output
+folder). A stage is added as one function and one line of ``STAGES``; ``NOT_YET`` names, for the report, stages this
+version lacks (none now)."""
 
 from __future__ import annotations
 
@@ -110,6 +110,9 @@ def stage_arm(cfg, out, say) -> StageResult:
                       ylabel="|e| [rad]", logy=True, title="Arm: joint error, PD+ vs super-twisting")
     plot_joint_series(out / "arm_torques.png", tr["ST"]["t"], {n: tr[n]["tau"] for n in tr}, ylabel="tau [N m]",
                       title="Arm: control torques, PD+ vs super-twisting")
+    say("arm: pictures of the arm following the task (super-twisting; the reference as a grey ghost)")
+    pic = _render_pair(arm, out, "arm_st", [tr["ST"]["q"]], [tr["ST"]["q_ref"]], tr["ST"]["t"], None,
+                       f"super-twisting on the arm paper's task, first {a['horizon_s']:g} s")
     e_st = np.asarray(sol_st.metrics["max_abs_error_after_transient"])
     e_pd = np.asarray(sol_pd.metrics["max_abs_error_after_transient"])
     summary = (f"Largest joint error after the {a['transient_s']:g} s transient, per joint: ST {_r(e_st, 3)} rad, "
@@ -118,9 +121,31 @@ def stage_arm(cfg, out, say) -> StageResult:
     data = {"status": status, "L_along_reference": L, "certified": bool(cert.certified),
             "certified_at_L_1800": bool(cert_paper.certified),
             "metrics": {n: {k: _r(s.metrics[k], 17) for k, _, _ in _ARM_METRICS} for n, s in sols.items()}}
+    data["render"] = pic
     return StageResult("Arm paper: PD+ against super-twisting", summary, {"arm_metrics": tab,
-                       "arm_certificate": ctab}, {"arm_errors.png": "Joint errors |q* - q| (log scale).",
+                       "arm_certificate": ctab}, {"arm_st.gif": f"The arm under super-twisting following the task "
+                       f"({pic['n_frames']} frames over {a['horizon_s']:g} s; grey: the reference pose, dashed: the "
+                       f"tool's reference path, red: the tool's path; {pic['backend']} renderer; a still frame is "
+                       f"arm_st.png).", "arm_errors.png": "Joint errors |q* - q| (log scale).",
                        "arm_torques.png": "Applied torques."}, data)
+
+
+_FRAMES = 12  # frames per GIF: pictures cost about 0.1-0.3 s per panel and frame on the matplotlib renderer
+
+
+def _render_pair(arm, out, stem, qs, q_refs, t, labels, title) -> dict:
+    """``stem``.gif of the trajectories side by side, and its last frame as ``stem``.png (the still)."""
+    import shutil
+    import tempfile
+
+    from .. import render_arm_gif
+
+    with tempfile.TemporaryDirectory() as frames:
+        r = render_arm_gif(arm, [np.asarray(q) for q in qs], out / f"{stem}.gif", t=np.asarray(t),
+                           q_ref=[np.asarray(q) for q in q_refs], labels=labels, title=title, max_frames=_FRAMES,
+                           png_dir=frames)
+        shutil.copyfile(r["pngs"][-1], out / f"{stem}.png")
+    return {"gif": f"{stem}.gif", "png": f"{stem}.png", "backend": r["backend"], "n_frames": r["n_frames"]}
 
 
 def _cosine_family(amplitude_max):
@@ -161,12 +186,21 @@ def stage_monte_carlo(cfg, out, say) -> StageResult:
     lost_joint = failed[:, None] | (err > mc["tracking_loss_rad"])
 
     n_env = mc["envelope_realisations"]
-    say(f"monte carlo: trajectories of the first {n_env} realisations for the envelope (compile + run)")
-    keys = jax.vmap(lambda i: jax.random.split(jax.random.fold_in(key, i), 3)[0])(np.arange(n_env))
+    # The pictures' pair: the first realisation that lost tracking beside the one that tracks best, re-simulated
+    # with the envelope's realisations in the same call.
+    i_lost = int(np.argmax(lost_any)) if lost_any.any() else None
+    i_track = int(np.argmin(np.where(lost_any, np.inf, err.max(1)))) if (~lost_any).any() else None
+    extra = [i_lost, i_track] if i_lost is not None and i_track is not None else []
+    say(f"monte carlo: trajectories of the first {n_env} realisations for the envelope"
+        f"{' and of a lost and a tracking one for the pictures' if extra else ''} (compile + run)")
+    idx = np.concatenate([np.arange(n_env), np.asarray(extra, dtype=int)])
+    keys = jax.vmap(lambda i: jax.random.split(jax.random.fold_in(key, i), 3)[0])(idx)
     env = simulate_batch(plant, ctrl, task, jax.vmap(dist)(keys), record_every=10, backend="generic", **opts)
-    e_env = np.abs(np.asarray(env.trajectory["q_ref"]) - np.asarray(env.trajectory["q"]))
+    q_all, qr_all = np.asarray(env.trajectory["q"]), np.asarray(env.trajectory["q_ref"])
+    e_env = np.abs(qr_all[:n_env] - q_all[:n_env])
     t_env = np.asarray(env.trajectory["t"])[0]
-    same = np.asarray(env.metrics["max_abs_error_after_transient"]) - err[:n_env]
+    env_err = np.asarray(env.metrics["max_abs_error_after_transient"])
+    same = env_err[:n_env] - err[:n_env]
     agree = float(np.max(np.abs(same)) / max(np.max(np.abs(err[:n_env])), 1e-300))
 
     plot_distributions(out / "mc_iae.png", iae, xlabel="IAE [rad s]",
@@ -175,6 +209,24 @@ def stage_monte_carlo(cfg, out, say) -> StageResult:
                        threshold=mc["tracking_loss_rad"], title="max |e| after the transient (dashed: tracking loss)")
     plot_envelope(out / "mc_envelope.png", t_env, e_env, threshold=mc["tracking_loss_rad"],
                   title=f"Error envelope over the first {n_env} realisations")
+    figures = {"mc_iae.png": "IAE per joint over all realisations.",
+               "mc_error_after_transient.png": "max |e| after the transient per joint; dashed: the tracking-loss "
+                                               "threshold.",
+               "mc_envelope.png": "The 5-95 % band, median and worst |e(t)| of the first realisations."}
+    pair = None
+    if extra:
+        say(f"monte carlo: pictures of realisation {i_lost} (lost tracking) beside {i_track} (tracks)")
+        e_l, e_t = env_err[n_env].max(), env_err[n_env + 1].max()
+        pair = _render_pair(arm, out, "mc_lost_vs_tracking", [q_all[n_env], q_all[n_env + 1]],
+                            [qr_all[n_env], qr_all[n_env + 1]], t_env,
+                            [f"#{i_lost}: loses track (max|e| {e_l:.2g} rad)", f"#{i_track}: tracks (max|e| "
+                             f"{e_t:.1e} rad)"], "random-phase disturbance, the paper's gains, 2.5 N m limit")
+        pair.update(lost_index=i_lost, tracking_index=i_track, lost_max_error_rad=float(e_l),
+                    tracking_max_error_rad=float(e_t))
+        figures["mc_lost_vs_tracking.gif"] = (
+            f"Realisation {i_lost}, the first that lost tracking (left), beside realisation {i_track}, the one that "
+            f"tracks best (right), same gains, same task ({pair['n_frames']} frames over {mc['horizon_s']:g} s; "
+            f"grey: the reference pose; still: mc_lost_vs_tracking.png).")
     s = res.summary["metrics"]
     qs = ("q05", "q50", "q95", "max")
     rows = [[lab, q] + _r(s[k][q]) for k, lab in (("iae_integral", "IAE [rad s]"),
@@ -200,14 +252,10 @@ def stage_monte_carlo(cfg, out, say) -> StageResult:
     data = {"n": n, "backend": res.backend, "seconds": res.seconds, "compile_seconds": res.compile_seconds,
             "timings": rt, "n_failed": int(failed.sum()), "failures": res.summary["failures"],
             "tracking_loss_rate": float(lost_any.mean()), "tracking_loss_rate_per_joint": lost_joint.mean(0).tolist(),
-            "envelope_realisations": n_env, "envelope_vs_batch_max_rel_diff": agree, "summary": res.summary}
+            "envelope_realisations": n_env, "envelope_vs_batch_max_rel_diff": agree, "summary": res.summary,
+            "render_lost_vs_tracking": pair}
     return StageResult("Monte Carlo: the random-phase disturbance family", summary,
-                       {"mc_statistics": tab, "mc_tracking_loss": ltab},
-                       {"mc_iae.png": "IAE per joint over all realisations.",
-                        "mc_error_after_transient.png": "max |e| after the transient per joint; dashed: the "
-                                                         "tracking-loss threshold.",
-                        "mc_envelope.png": "The 5-95 % band, median and worst |e(t)| of the first realisations."},
-                       data)
+                       {"mc_statistics": tab, "mc_tracking_loss": ltab}, figures, data)
 
 
 def stage_exo(cfg, out, say) -> StageResult:
@@ -259,13 +307,18 @@ def stage_exo(cfg, out, say) -> StageResult:
                        {"exo_errors.png": "Joint errors |qr - q| of both laws (log scale)."}, data)
 
 
-# name -> (stage function, whether the config enables it). A tuning stage is one more line here.
+def stage_tuning(cfg, out, say) -> StageResult:
+    """A short ``stjax tune arm-st`` run, its certificate and the paper's vs the tuned gains on held-out draws."""
+    from .demo_tuning import stage_tuning as run
+
+    return run(cfg, out, say)
+
+
+# name -> (stage function, whether the config enables it).
 STAGES = {
     "arm": (stage_arm, lambda cfg: True),
     "monte_carlo": (stage_monte_carlo, lambda cfg: True),
+    "tuning": (stage_tuning, lambda cfg: cfg["tuning"]["enabled"]),
     "exo": (stage_exo, lambda cfg: cfg["exo"]["enabled"]),
 }
-NOT_YET = {
-    "tuning": "Gain tuning (a short tuning run with its certificate and the before/after comparison) is not yet in "
-              "this version: it lands with the tuner as one more stage.",
-}
+NOT_YET: dict = {}  # name -> a sentence, for a stage this version lacks
