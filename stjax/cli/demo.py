@@ -15,6 +15,10 @@ Writes DIR/report.html (self-contained: figures embedded, every number's meaning
 DIR/config.toml (the configuration used). Everything is written into DIR.partial and moved to DIR at the end (a
 previous DIR is kept as DIR.prev): an interrupted run leaves DIR as it was.
 
+The stages are independent: with --jobs N (default: 2, or 1 on a one-core machine) they run in N worker processes
+at once, the longest first. Most of their time is XLA compilation, which is single-threaded, so two workers on two
+cores take about half the time of one; --jobs 1 runs them one after the other in this process.
+
 --config FILE (TOML, or JSON with the same tables) overrides keys of the default; `stjax demo --print-config`
 writes the default with comments (reference: docs/config.md). The file is validated completely before anything
 runs.
@@ -28,7 +32,11 @@ import platform
 import sys
 import time
 
-from ._common import CliError, Progress, check_output_folder, output_folder
+from ._common import CliError, Progress, check_output_folder, output_folder, positive_int
+
+# Relative cost of the stages at the default scale (measured: tuning > monte_carlo > arm >> exo): with several
+# workers the longest start first, so that the last to finish is a short one.
+_COST_ORDER = ("tuning", "monte_carlo", "arm", "exo")
 
 HELP = ("the main job: arm PD+ vs ST, a 1000-realisation Monte Carlo, a short gain tuning, exoskeleton case 4 "
         "-> report.html")
@@ -37,6 +45,9 @@ HELP = ("the main job: arm PD+ vs ST, a 1000-realisation Monte Carlo, a short ga
 def add_arguments(p):
     p.add_argument("--out", default="out/demo", help="output folder (default: out/demo)")
     p.add_argument("--config", default=None, help="TOML (or .json) file overriding keys of the embedded default")
+    p.add_argument("--jobs", type=positive_int, default=None,
+                   help="stages run in this many worker processes at once (default: 2, 1 on a one-core machine); "
+                        "1: one after the other in this process")
     p.add_argument("--print-config", action="store_true",
                    help="print the default configuration as commented TOML and exit")
 
@@ -76,6 +87,61 @@ def scale(cfg) -> dict:
     }
 
 
+def _worker_init():
+    import jax
+
+    jax.config.update("jax_enable_x64", True)  # the demo computes in float64 (check_arguments refuses --float32)
+
+
+def _worker_stage(name, cfg, out, i, n, t0_wall):
+    """One stage in a worker process; its progress lines go to the inherited stderr, timed from the run's start."""
+    from pathlib import Path
+
+    from .demo_stages import STAGES
+
+    def say(text):
+        print(f"[{time.time() - t0_wall:7.1f} s] {text}", file=sys.stderr, flush=True)
+
+    t, c = time.perf_counter(), time.process_time()
+    say(f"[{i}/{n}] {name} ...")
+    res = STAGES[name][0](cfg, Path(out), say)
+    wall = time.perf_counter() - t
+    say(f"[{i}/{n}] {name} done in {wall:.1f} s")
+    return res, round(wall, 2), round(os.getloadavg()[0], 2), round(time.process_time() - c, 2)
+
+
+def _run_stages(stages, cfg, tmp, progress, jobs):
+    """``{name: (StageResult, wall_s, load_1min_at_end, cpu_s)}``; in ``jobs`` spawned worker processes when
+    ``jobs > 1``. ``cpu_s`` is the CPU time of the stage's process (all its threads) during the stage: unlike the
+    wall time it does not grow when other jobs share the machine."""
+    index = {name: i + 1 for i, name in enumerate(stages)}
+    t0_wall = time.time() - progress.elapsed
+    if jobs == 1:
+        out = {}
+        for name, fn in stages.items():
+            t, c = time.perf_counter(), time.process_time()
+            with progress.stage(name):
+                res = fn(cfg, tmp, progress.say)
+            out[name] = (res, round(time.perf_counter() - t, 2), round(os.getloadavg()[0], 2),
+                         round(time.process_time() - c, 2))
+        return out
+    import multiprocessing as mp
+
+    order = sorted(stages, key=lambda s: _COST_ORDER.index(s) if s in _COST_ORDER else -1)
+    pool = mp.get_context("spawn").Pool(min(jobs, len(stages)), initializer=_worker_init)
+    try:
+        pending = {name: pool.apply_async(_worker_stage, (name, cfg, str(tmp), index[name], len(stages), t0_wall))
+                   for name in order}
+        out = {name: pending[name].get() for name in stages}
+        pool.close()
+    except BaseException:  # Ctrl-C or a failed stage: stop the other workers now, not after their stages
+        pool.terminate()
+        raise
+    finally:
+        pool.join()
+    return out
+
+
 def cli_main(args) -> int:
     from . import _html
     from .demo_config import check_task_reachable
@@ -86,17 +152,19 @@ def cli_main(args) -> int:
     stages = {name: fn for name, (fn, enabled) in STAGES.items() if enabled(cfg)}
     progress = Progress(len(stages), prog="stjax demo")
     load0 = os.getloadavg()
-    results, walls, loads = {}, {}, {}
+    jobs = args.jobs or min(2, os.cpu_count() or 1)
     with output_folder(args.out, prog="stjax demo") as tmp:
         (tmp / "config.toml").write_text(_to_toml(cfg))
-        for name, fn in stages.items():
-            t = time.perf_counter()
-            with progress.stage(name):
-                results[name] = fn(cfg, tmp, progress.say)
-            walls[name] = round(time.perf_counter() - t, 2)
-            loads[name] = round(os.getloadavg()[0], 2)
+        if jobs > 1:
+            progress.say(f"{len(stages)} stages in {min(jobs, len(stages))} worker processes (--jobs 1: one after "
+                         f"the other)")
+        done = _run_stages(stages, cfg, tmp, progress, jobs)
+        results = {n: done[n][0] for n in stages}
+        walls = {n: done[n][1] for n in stages}
+        loads = {n: done[n][2] for n in stages}
+        cpus = {n: done[n][3] for n in stages}
         wall = progress.elapsed
-        env = {"wall_s": round(wall, 2), "stage_wall_s": walls, "stage_end_load_average_1min": loads,
+        env = {"wall_s": round(wall, 2), "jobs": jobs, "stage_wall_s": walls, "stage_cpu_s": cpus, "stage_end_load_average_1min": loads,
                "cpu_count": os.cpu_count(),
                "load_average_1_5_15_at_start": [round(v, 2) for v in load0],
                "load_average_1_5_15_at_end": [round(v, 2) for v in os.getloadavg()],
@@ -110,12 +178,14 @@ def cli_main(args) -> int:
                 if max(load0[0], os.getloadavg()[0]) > (os.cpu_count() or 1) else "")
         intro = (f"<p>Command: <code>stjax demo --out {args.out}"
                  f"{' --config ' + str(args.config) if args.config else ''}</code>. Wall time {wall:.1f} s "
-                 f"(compilation included) on {os.cpu_count()} CPU cores; load average {load0[0]:.2f} at the start "
+                 f"(compilation included) on {os.cpu_count()} CPU cores, {jobs} stage"
+                 f"{'s' if jobs > 1 else ''} at a time; load average {load0[0]:.2f} at the start "
                  f"and {os.getloadavg()[0]:.2f} at the end{busy}. Float64. Scale: "
                  f"{'; '.join(f'{k}: {v}' for k, v in scale(cfg).items())}. The configuration used is in "
                  f"<code>config.toml</code>; every number below is also in <code>demo.json</code>.</p>")
-        footer = (f"<p><small>Stages, wall times [s] and the 1-minute load average at each stage's end: "
-                  f"{', '.join(f'{k} {v:.1f} (load {loads[k]:.1f})' for k, v in walls.items())}."
+        footer = (f"<p><small>Stages, wall times [s], CPU times of their processes [s] and the 1-minute load "
+                  f"average at each stage's end: "
+                  f"{', '.join(f'{k} {v:.1f} (CPU {cpus[k]:.1f}, load {loads[k]:.1f})' for k, v in walls.items())}."
                   f"</small></p>")
         _html.write_report(tmp, "stjax demo: super-twisting control of the arm paper's arm and the exoskeleton",
                            intro, results, NOT_YET, footer)
