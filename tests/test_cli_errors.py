@@ -52,20 +52,24 @@ def run_many(cases, cwd):
 @pytest.fixture(scope="module")
 def bad_inputs(tmp_path_factory):
     d = tmp_path_factory.mktemp("bad")
-    (d / "a_file").write_text("x")
-    (d / "empty.toml").write_text("")
-    (d / "malformed.toml").write_text("[monte_carlo\nrealisations = 3\n")
-    (d / "malformed.json").write_text('{"arm": {')
-    (d / "typo.toml").write_text("[monte_carlo]\nrealisation = 100\n")
-    (d / "zero.toml").write_text("[monte_carlo]\nrealisations = 0\n")
-    (d / "k1.toml").write_text("[arm]\nk1 = -5\n")
-    (d / "horizon.toml").write_text("[arm]\nhorizon_s = -1\n")
-    (d / "dt.toml").write_text("[arm]\ndt = 0\n")
-    (d / "transient.toml").write_text("[monte_carlo]\nhorizon_s = 2.0\ntransient_s = 5.0\n")
-    (d / "ts.toml").write_text("[arm]\nTs = 1.5e-3\n")
-    (d / "type.toml").write_text("[monte_carlo]\nrealisations = 100.0\n")
-    (d / "flat.json").write_text(json.dumps({"mc_realisations": 0}))
-    (d / "unreachable.toml").write_text("[arm]\nz = 0.9\n")
+    files = {
+        "a_file": "x",
+        "empty.toml": "",
+        "malformed.toml": "[monte_carlo\nrealisations = 3\n",
+        "malformed.json": '{"arm": {',
+        "typo.toml": "[monte_carlo]\nrealisation = 100\n",
+        "zero.toml": "[monte_carlo]\nrealisations = 0\n",
+        "k1.toml": "[arm]\nk1 = -5\n",
+        "horizon.toml": "[arm]\nhorizon_s = -1\n",
+        "dt.toml": "[arm]\ndt = 0\n",
+        "transient.toml": "[monte_carlo]\nhorizon_s = 2.0\ntransient_s = 5.0\n",
+        "ts.toml": "[arm]\nTs = 1.5e-3\n",
+        "type.toml": "[monte_carlo]\nrealisations = 100.0\n",
+        "flat.json": json.dumps({"mc_realisations": 0}),
+        "unreachable.toml": "[arm]\nz = 0.9\n",
+    }
+    for name, text in files.items():
+        (d / name).write_text(text)
     cfg = lambda name: ["demo", "--out", str(d / "out"), "--config", str(d / name)]  # noqa: E731
     cases = {
         # (argv, expected exit code, substrings of the one stderr line)

@@ -33,6 +33,16 @@ from stjax.tasks import SineJointTask, time_derivatives
 BOTH_MODELS = [ExoskeletonParams(), ExoskeletonParams(use_link_inertia=True)]
 
 
+def _rk4_step(p, x, tau, dt):
+    """One classical RK4 step of ``exo_dynamics`` under a constant torque, written out here (independent of stjax's
+    integrators)."""
+    k1 = exo_dynamics(p, x, tau)
+    k2 = exo_dynamics(p, x + dt / 2 * k1, tau)
+    k3 = exo_dynamics(p, x + dt / 2 * k2, tau)
+    k4 = exo_dynamics(p, x + dt * k3, tau)
+    return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
 def random_state(rng):
     return np.concatenate(
         [rng.uniform(-np.pi, np.pi, 2), rng.normal(size=2), rng.uniform(-8, 8, 2), rng.normal(size=2)]
@@ -115,11 +125,7 @@ def test_flat_output_derivatives_against_finite_differences_of_a_trajectory(rng)
     def trajectory_points(x, tau):
         def rk4(x, dt):
             def step(_, x):
-                k1 = exo_dynamics(P0, x, tau)
-                k2 = exo_dynamics(P0, x + dt / 2 * k1, tau)
-                k3 = exo_dynamics(P0, x + dt / 2 * k2, tau)
-                k4 = exo_dynamics(P0, x + dt * k3, tau)
-                return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+                return _rk4_step(P0, x, tau, dt)
 
             return jax.lax.fori_loop(0, n, step, x)
 
@@ -301,11 +307,7 @@ def test_mujoco_twin_trajectory():
         q_mj.append(data.qpos[:2].copy())
 
     def step(x, _):
-        k1 = exo_dynamics(p, x, tau)
-        k2 = exo_dynamics(p, x + dt / 2 * k1, tau)
-        k3 = exo_dynamics(p, x + dt / 2 * k2, tau)
-        k4 = exo_dynamics(p, x + dt * k3, tau)
-        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = _rk4_step(p, x, tau, dt)
         return x, x[:2]
 
     _, q = jax.jit(lambda x: jax.lax.scan(step, x, None, length=n))(x0)

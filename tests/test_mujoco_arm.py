@@ -40,6 +40,18 @@ def _report(record_property, name, value):
     record_property(name, value)
 
 
+def _check(record_property, errs):
+    """Report every error of ``{name: error}`` (printed and recorded), asserting each is within TOL in turn."""
+    for name, e in errs.items():
+        _report(record_property, name, e)
+        assert e <= TOL, name
+
+
+def _trajectory_errors(name, traj, ref):
+    """Relative errors of the joint positions and of the velocities of a trajectory ``(n_t, 8)`` against ``ref``."""
+    return {f"{name}: q": _rel(traj[:, :4], ref[:, :4]), f"{name}: qd": _rel(traj[:, 4:], ref[:, 4:])}
+
+
 @pytest.fixture(scope="module")
 def arm_b():
     return stjax.anthropomorphic_arm(friction=FRICTION)
@@ -117,9 +129,7 @@ def test_mass_matrix_and_bias_match_mujoco(mj_model, batch, record_property):
         "bias_torque (RNEA) vs qfrc_bias-qfrc_passive": _max_rel(batch["bias_rnea"], bias_mj),
         "C qd + G + B qd vs qfrc_bias-qfrc_passive": _max_rel(batch["bias_lagrange"], bias_mj),
     }
-    for name, e in errs.items():
-        _report(record_property, name, e)
-        assert e <= TOL, name
+    _check(record_property, errs)
 
 
 def _random_arm(rng, n_dof=5):
@@ -168,9 +178,7 @@ def test_any_dh_arm_matches_mujoco(rng, record_property):
         "random DH arm: C qd + G + B qd vs qfrc_bias-qfrc_passive": _max_rel(ours["bias_lagrange"], bias_mj),
         "random DH arm: tool frame (abs, m / rotation entries)": e_fk,
     }
-    for name, e in errs.items():
-        _report(record_property, name, e)
-        assert e <= TOL, name
+    _check(record_property, errs)
 
 
 def test_model_carries_exact_paper_inertia(arm_b, mj_model):
@@ -223,9 +231,7 @@ def test_dh_frames_match_link_transforms(arm_b, mj_model, batch, record_property
         "DH frame sites vs link_transforms, positions / reach": e_pos / reach,
         "DH frame sites vs link_transforms, rotation entries (abs)": e_rot,
     }
-    for name, e in errs.items():
-        _report(record_property, name, e)
-        assert e <= TOL, name
+    _check(record_property, errs)
 
 
 class _PD(eqx.Module):
@@ -289,13 +295,8 @@ def test_open_loop_trajectory_matches_mj_step(arm_b, mj_model, record_property):
     policy = _PD(jnp.asarray(tau), jnp.zeros(4), jnp.zeros(4), jnp.zeros(4))
     traj = np.asarray(_rollout(stjax.ManipulatorPlant(arm=arm_b), policy, jnp.concatenate([Q0, QD0]), DT, N_STEPS))
     assert np.max(np.abs(traj[-1, :4] - Q0)) > 0.5  # the arm really moves (falls and swings) in these 0.4 s
-    errs = {
-        f"open-loop RK4 trajectory vs mj_step ({N_STEPS} steps, dt={DT}): q": _rel(traj[:, :4], traj_mj[:, :4]),
-        f"open-loop RK4 trajectory vs mj_step ({N_STEPS} steps, dt={DT}): qd": _rel(traj[:, 4:], traj_mj[:, 4:]),
-    }
-    for name, e in errs.items():
-        _report(record_property, name, e)
-        assert e <= TOL, name
+    errs = _trajectory_errors(f"open-loop RK4 trajectory vs mj_step ({N_STEPS} steps, dt={DT})", traj, traj_mj)
+    _check(record_property, errs)
 
 
 @pytest.fixture(scope="module")
@@ -323,9 +324,7 @@ def test_mjx_plant_matches_analytical_plant_jit_vmap(mjx_plant, batch, record_pr
             np.max(np.abs(tool - batch["tool"][:, :3, 3]))
         ),
     }
-    for name, e in errs.items():
-        _report(record_property, name, e)
-        assert e <= TOL, name
+    _check(record_property, errs)
 
 
 def test_mjx_closed_loop_trajectory_matches_analytical_plant(arm_b, mjx_plant, record_property):
@@ -335,14 +334,9 @@ def test_mjx_closed_loop_trajectory_matches_analytical_plant(arm_b, mjx_plant, r
     traj_ref = np.asarray(_rollout(stjax.ManipulatorPlant(arm=arm_b), policy, x0, DT, N_STEPS))
     traj_mjx = np.asarray(_rollout(mjx_plant, policy, x0, DT, N_STEPS))
     assert np.max(np.abs(traj_ref[-1, :4] - Q0)) > 0.1
-    name = f"MJX vs analytical closed-loop (PD) RK4 trajectory ({N_STEPS} steps)"
-    errs = {
-        f"{name}: q": _rel(traj_mjx[:, :4], traj_ref[:, :4]),
-        f"{name}: qd": _rel(traj_mjx[:, 4:], traj_ref[:, 4:]),
-    }
-    for name, e in errs.items():
-        _report(record_property, name, e)
-        assert e <= TOL, name
+    errs = _trajectory_errors(f"MJX vs analytical closed-loop (PD) RK4 trajectory ({N_STEPS} steps)", traj_mjx,
+                              traj_ref)
+    _check(record_property, errs)
 
 
 def test_errors(arm_b, mjx_plant):

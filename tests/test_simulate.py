@@ -218,13 +218,7 @@ def test_summary_statistics_match_numpy(dtype):
 
 
 def test_non_finite_state_is_flagged():
-    class Explode(stjax.Plant):
-        tau_max: object = eqx.field(default_factory=lambda: np.array([np.inf]))
-
-        @property
-        def n_dof(self):
-            return 1
-
+    class Explode(DoubleIntegrator):  # a NaN acceleration from t = 0.5 s
         def dynamics(self, x, tau, t, disturbance):
             return jnp.stack([x[1], jnp.where(t > 0.5, jnp.nan, 0.0)])
 
