@@ -1,5 +1,6 @@
 """Scratch probe for the CPU fast path (``stjax.simulate_batch(..., backend="fast")``): A/B timings of option
-variants, interleaved in one process, with the load average printed next to every number, and counts of what the optimised HLO contains.
+variants, interleaved in one process, with the load average printed next to every number, and counts of what the
+optimised HLO contains.
 
     python -m benchmarks.cpu_probe --devices 2 --dtype float64 \
         --variant '{}' --variant '{"sincos": "lib"}' --rounds 3 [--hlo]
