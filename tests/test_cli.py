@@ -1,6 +1,7 @@
 """The README's main job and the CLI wiring, at a small scale (the README examples are kept honest here)."""
 
 import json
+import os
 import re
 import tomllib
 from pathlib import Path
@@ -35,8 +36,11 @@ transient_s = 0.2
 """
 
 
-def test_demo_main_job_runs_end_to_end(tmp_path, capfd):
-    """The default path: the stages in two spawned worker processes (capfd: their stderr is this process's fd 2)."""
+def test_demo_main_job_runs_end_to_end(tmp_path, capfd, monkeypatch):
+    """The default path: the stages in two spawned worker processes (capfd: their stderr is this process's fd 2).
+    The workers compile with XLA's backend optimisation level 0: at this scale compiling is what costs
+    (tests/test_notebooks.py says what it saves)."""
+    monkeypatch.setenv("XLA_FLAGS", f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip())
     cfg = tmp_path / "cfg.toml"
     cfg.write_text(SMALL)
     out = tmp_path / "demo"
