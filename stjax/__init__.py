@@ -172,6 +172,7 @@ from .stability import worst_case_st_init as worst_case_st_init
 from .stability import WorstCaseSTState as WorstCaseSTState
 
 # Tuning
+from .tune.diagnostics import arm_gradient_diagnostics as arm_gradient_diagnostics
 from .tune.family import family_rate_bound as family_rate_bound
 from .tune.family import random_phase_disturbance as random_phase_disturbance
 from .tune.family import RANDOM_PHASE_FAMILY as RANDOM_PHASE_FAMILY

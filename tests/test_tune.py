@@ -120,3 +120,25 @@ def test_conditioned_st_integrator_follows_admissible_control(arm):
     np.testing.assert_array_equal(np.sign(out.cstate_dot), -np.sign(np.asarray(z - u_r)))
     lo, hi = stjax.admissible_u_range(surf, u, y, refs, lim)
     assert np.all(np.asarray(lo) < np.asarray(hi))
+
+
+def test_pathwise_gradient_matches_central_differences(arm):
+    """The forward-mode pathwise gradient of the tuning objective (smoothed law, robust row aggregation) against
+    central finite differences of the same objective on the same realisations, at a short horizon where no
+    realisation has left the sliding mode (no row dropped)."""
+    from stjax.tune.diagnostics import finite_difference_grad
+    from stjax.tune.engine import ArmTuningProblem, pathwise_objective_grad
+    from stjax.tune.objective import ObjectiveWeights
+
+    task = stjax.arm_paper_task(arm)
+    plant = stjax.ManipulatorPlant(arm, tau_max=np.full(4, 2.5))
+    prob = ArmTuningProblem(plant, task, jnp.asarray(L4), horizon=0.05, batch=2,
+                            weights=ObjectiveWeights(saturation=0.0))
+    raw = arm_st_to_raw(1.5 * np.sqrt(2 * L4), 2.2 * L4, np.array([20.0, 30.0, 40.0, 50.0]), L4)
+    keys = jax.random.split(jax.random.PRNGKey(3), 2)
+    g, _, info = pathwise_objective_grad(prob, raw, keys, jnp.asarray(0.05), 100.0)
+    fd = np.asarray(finite_difference_grad(prob, raw, keys, width=0.05, h=1e-5))
+    g = np.asarray(g)
+    assert float(info["dropped"]) == 0.0
+    assert np.all(np.abs(fd) > 0) and np.linalg.norm(fd) > 1e-3  # every coordinate moves the objective
+    np.testing.assert_allclose(g, fd, rtol=1e-4, atol=1e-6 * np.linalg.norm(fd))

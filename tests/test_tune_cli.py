@@ -15,6 +15,8 @@ train_horizon_s = 0.05
 n_pairs = 1
 heldout_n = 2
 heldout_horizon_s = 0.1
+hand_margins = [2.0]
+hand_slopes = [20.0]
 """
 
 

@@ -21,26 +21,33 @@ _COMMON = {
     "seed": 0,
     "heldout_seed": 1000,
     "dt": 1e-3,
-    "train_horizon_s": 3.0,
-    "train_batch": 32,
-    "iterations": 40,
+    "train_horizon_s": 2.0,
+    "train_batch": 16,
+    "iterations": 60,
     "estimator": "zo",
-    "learning_rate": 0.15,
+    "learning_rate": 0.25,  # Adam's step in the log-space raw coordinates (0.25: a 28 % change of a gain)
     "lr_final": 0.02,
-    "sigma": 0.15,
-    "n_pairs": 8,
+    "sigma": 0.1,
+    "n_pairs": 6,
+    "refresh": 10,  # iterations (CMA-ES: generations) on one training batch
+    "cma_sigma0": 0.3,
+    "rs_radius": 3.0,  # random search box half-width in log space (slopes 20 e^{+-3}: 1 to 400)
     "init_margin": 2.0,  # the hand-grid point the tuner starts from (Levant margin m, slope)
     "init_slope": 20.0,
-    "w_chattering": 1e-4,
+    "w_chattering": 0.02,  # per N m/s, against the log of the tracking aggregate (docs/tuning.md)
     "w_saturation": 1.0,
     "w_lost": 1.0,
     "w_cvar": 0.5,
     "cvar_alpha": 0.9,
-    "heldout_n": 1024,
+    "heldout_n": 256,  # tuning/arm_st_full.toml: 4096 (the issue's >= 1000; on a GPU)
     "heldout_horizon_s": 19.0,
     "L_samples": 0,  # extra sampled L over this many draws (0: the exact worst case only)
-    "baselines": True,  # CMA-ES and random search at the same rollouts
+    "baselines": True,  # CMA-ES and random search
+    "baseline_budget_factor": 1.0,  # their rollouts = this x the tuner's
+    "extra_cma_factor": 0.0,  # > 0: CMA-ES also with this x the tuner's rollouts (3: "a third of CMA-ES's")
     "hand_grid": True,
+    "hand_margins": [1.5, 2.0, 4.0, 8.0],  # the hand grid every report carries (Levant margin m x slope)
+    "hand_slopes": [2.9, 6.0, 10.0, 20.0, 40.0],
 }
 DEFAULTS = {
     "arm-st": {**_COMMON, "torque_limit": 2.5, "kind": "st"},

@@ -8,10 +8,17 @@
 
 The state is a plain pytree (raw parameters, optax state, iteration, rollouts used), saved with
 :func:`save_checkpoint` / :func:`load_checkpoint`, so an interrupted run resumes bit for bit (the batch of
-iteration ``i`` is drawn from ``fold_in(key, i)``; nothing depends on the wall clock). The gradient estimator is
-``"zo"`` (antithetic smoothing on the fast forward engine with the exact law), ``"pathwise"`` (``jacfwd`` of the
-smoothed law with robust aggregation) or ``"mix"`` (their inverse-variance combination); the smoothing width of the
-pathwise estimator anneals geometrically from ``width0`` to ``width1``.
+iteration ``i`` is drawn from ``fold_in(key, i // refresh)``; nothing depends on the wall clock). The gradient
+estimator is ``"zo"`` (antithetic smoothing on the fast forward engine with the exact law), ``"pathwise"``
+(``jacfwd`` of the smoothed law with robust aggregation) or ``"mix"`` (their inverse-variance combination); the
+smoothing width of the pathwise estimator anneals geometrically from ``width0`` to ``width1``.
+
+Why the training batch is kept for ``refresh`` iterations (common random numbers across iterations, not only
+across the perturbed designs of one iteration): with a fresh batch every iteration the change of the objective
+from one batch to the next (measured: a 30-iteration run whose objective moved by the batch noise alone and whose
+slopes moved by < 1.5) swamps the change that one step makes; on a fixed batch consecutive iterates are compared
+on the same realisations, and refreshing every ``refresh`` iterations keeps the design from fitting one batch. The
+derivative-free baselines use the same schedule of batches.
 """
 
 from __future__ import annotations
@@ -20,14 +27,14 @@ import json
 from pathlib import Path
 from typing import NamedTuple
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 
 from .estimators import mixed_grad, pathwise_grad, zeroth_order_grad
-from .objective import ObjectiveWeights, aggregate, arm_rollouts, lost_mask, realisation_loss
+from .objective import (ObjectiveWeights, aggregate, arm_rollouts, design_objective, lost_mask,
+                        realisation_terms, tail_weights)
 from .params import arm_st_from_raw
 
 __all__ = ["ArmTuningProblem", "TuneConfig", "TuneState", "tune_init", "tune_step", "save_checkpoint",
@@ -37,10 +44,11 @@ __all__ = ["ArmTuningProblem", "TuneConfig", "TuneState", "tune_init", "tune_ste
 class TuneConfig(NamedTuple):
     estimator: str = "zo"  # "zo", "pathwise" or "mix"
     iterations: int = 60
-    learning_rate: float = 0.15
-    lr_final: float = 0.02
-    sigma: float = 0.15  # zeroth-order smoothing radius in raw coordinates
+    learning_rate: float = 0.1  # Adam's step in raw (log-space) coordinates: 0.1 = a 10 % change of a gain
+    lr_final: float = 0.01
+    sigma: float = 0.1  # zeroth-order smoothing radius in raw coordinates
     n_pairs: int = 8
+    refresh: int = 10  # iterations on one training batch
     width0: float = 0.05  # pathwise smoothing width (annealed)
     width1: float = 0.005
     drop_ratio: float = 100.0
@@ -55,6 +63,7 @@ class ArmTuningProblem(NamedTuple):
     batch: int = 32
     dt: float = 1e-3
     weights: ObjectiveWeights = ObjectiveWeights()
+    backend: str = "auto"  # forward rollouts: "auto" (CPU fast path), "pallas" (the GPU kernel), ...
 
 
 class TuneState(NamedTuple):
@@ -77,26 +86,23 @@ def design_batch(prob: ArmTuningProblem, raws):
 def objective_batch(prob: ArmTuningProblem, raws, keys, *, horizon=None, smooth_width=None, with_lost=True,
                     aux=False):
     """``(m,)`` objective values of ``m`` raw designs on the realisations ``keys`` (exact law by default); with
-    ``aux`` also ``{"saturation", "lost", "iae"}`` per design (batch means: commanded-torque saturation fraction
-    summed over joints, tracking-loss share, IAE)."""
+    ``aux`` also ``{"saturation", "lost", "iae", "chattering"}`` per design (batch means: commanded-torque saturation
+    fraction summed over joints, tracking-loss share, IAE, chattering index)."""
     m, s = arm_rollouts(prob.plant, prob.task, design_batch(prob, raws), keys, kind=prob.kind,
                         horizon=prob.horizon if horizon is None else horizon, dt=prob.dt,
-                        smooth_width=smooth_width)
-    f = aggregate(realisation_loss(m, s, prob.weights, with_lost=with_lost), prob.weights)
+                        smooth_width=smooth_width, backend=prob.backend if smooth_width is None else "auto")
+    track, cost = realisation_terms(m, s, prob.weights, with_lost=with_lost)
+    f = design_objective(track, cost, prob.weights)
     if not aux:
         return f
     lost = lost_mask(m, s)
     return f, {"saturation": jnp.sum(m["saturation_fraction"], -1).mean(-1), "lost": lost.mean(-1),
-               "iae": jnp.sum(m["iae_integral"], -1).mean(-1)}
+               "iae": jnp.sum(m["iae_integral"], -1).mean(-1), "chattering": jnp.sum(m["chattering_index"], -1).mean(-1)}
 
 
-def _tail_weights(w: ObjectiveWeights):
-    def fn(losses):
-        n = losses.shape[0]
-        k = max(1, int(np.ceil((1 - w.cvar_alpha) * n)))
-        thr = jnp.sort(losses)[n - k]
-        return (1 - w.cvar) / n + w.cvar * (losses >= thr) / k
-    return fn
+def batch_keys(key, index, size):
+    """The training realisations of batch ``index`` (iteration ``i`` uses batch ``i // refresh``)."""
+    return jax.random.split(jax.random.fold_in(key, index), size)
 
 
 def tune_init(prob, raw0, cfg: TuneConfig, key) -> TuneState:
@@ -108,8 +114,8 @@ def tune_step(prob: ArmTuningProblem, state: TuneState, cfg: TuneConfig):
     """One iteration; returns ``(state, log)`` (log: objective at the current design on this batch, gradient norm,
     dropped share, rollouts used so far)."""
     it = state.iteration
-    k_batch, k_dir = jax.random.split(jax.random.fold_in(state.key, it))
-    keys = jax.random.split(k_batch, prob.batch)
+    k_dir = jax.random.fold_in(jax.random.fold_in(state.key, 2**30), it)
+    keys = batch_keys(state.key, it // max(cfg.refresh, 1), prob.batch)
     log = {"iteration": it}
     rollouts = 0
     if cfg.estimator in ("zo", "mix"):
@@ -125,7 +131,7 @@ def tune_step(prob: ArmTuningProblem, state: TuneState, cfg: TuneConfig):
         g_p, v_p, info_p = _pathwise_jit(prob, state.raw, keys, jnp.asarray(width), cfg.drop_ratio)
         log["dropped"] = float(info_p["dropped"])
         log["smooth_width"] = width
-        log.setdefault("objective", float(aggregate(info_p["losses"], prob.weights)))
+        log.setdefault("objective", float(info_p["objective"]))
         rollouts += prob.batch  # one rollout per realisation, carrying the tangents
         g = g_p if cfg.estimator == "pathwise" else mixed_grad(g_z, v_z, g_p, v_p)
     if cfg.estimator not in ("zo", "pathwise", "mix"):
@@ -136,21 +142,86 @@ def tune_step(prob: ArmTuningProblem, state: TuneState, cfg: TuneConfig):
     raw = optax.apply_updates(state.raw, updates)
     new = TuneState(raw, opt_state, it + 1, state.rollouts + rollouts, state.key)
     log["rollouts"] = new.rollouts
+    d = arm_st_from_raw(raw, prob.L)
+    log["surface_slope"] = np.asarray(d["surface_slope"]).tolist()
+    log["k2_over_L"] = (np.asarray(d["k2"]) / np.asarray(prob.L)).tolist()
     return new, log
 
 
-def _loss_rows(prob, raw, keys, width):
+def _term_rows(prob, raw, keys, width):
+    """``(track, cost)`` per realisation of one raw design on the smoothed law (no tracking-loss indicator)."""
     m, s = arm_rollouts(prob.plant, prob.task, design_batch(prob, raw[None]), keys, kind=prob.kind,
                         horizon=prob.horizon, dt=prob.dt, smooth_width=width)
-    return realisation_loss(jax.tree_util.tree_map(lambda x: x[0], m), s[0], prob.weights, with_lost=False)
+    track, cost = realisation_terms(jax.tree_util.tree_map(lambda x: x[0], m), s[0], prob.weights, with_lost=False)
+    return jnp.concatenate([track, cost])
 
 
-@eqx.filter_jit
+def pathwise_objective_grad(prob, raw, keys, width, ratio):
+    """The pathwise gradient of ``J = log(sum_i w_i track_i) + mean_i cost_i`` from per-realisation Jacobian rows
+    ``row_i = B w_i grad(track_i) / aggregate + grad(cost_i)`` (each realisation's share of the gradient, times
+    ``B``), aggregated robustly with weights ``1 / B`` (:func:`stjax.tune.estimators.robust_rows`)."""
+    B = keys.shape[0]
+
+    def rows_of(r):
+        return _term_rows(prob, r, keys, width)
+
+    def combine(values, jac):
+        track, cost = values[:B], values[B:]
+        wt = tail_weights(track, prob.weights)
+        agg = jnp.sum(wt * track)
+        rows = (B * wt / agg)[:, None] * jac[:B] + jac[B:]
+        return rows, jnp.full((B,), 1.0 / B), {"objective": jnp.log(agg) + cost.mean(), "losses": track}
+
+    return pathwise_grad(rows_of, raw, combine, ratio=ratio)
+
+
+# Compiled objectives per problem. The problem (plant, task, L) is closed over, not traced: the batch engines fold
+# the arm's exact zeros and ones from its concrete values (docs/performance.md: 1.5-2x on the CPU fast path), which
+# a traced plant would hide. Keyed by the problem's fields (the plant and task by identity: the run keeps one of
+# each), so that the tuner and both baselines, and every run in one process, share one executable per shape.
+_JITTED: dict = {}
+
+
+def _problem_key(prob):
+    w = prob.weights
+    return (id(prob.plant), id(prob.task), tuple(np.asarray(prob.L, np.float64).tolist()), prob.kind,
+            float(prob.horizon), int(prob.batch), float(prob.dt), float(w.cvar_alpha), prob.backend)
+
+
+_TRACED_WEIGHTS = ("chattering", "saturation", "lost", "cvar", "clip_iae")
+
+
+def _jitted(prob, name):
+    """``fn(args..., wvec)``: the objective (or pathwise gradient) of ``prob`` with the weights traced (one
+    executable for every chattering weight of a Pareto front), ``wvec`` from :func:`_wvec`."""
+    k = (name,) + _problem_key(prob)
+    if k not in _JITTED:
+        alpha = prob.weights.cvar_alpha
+
+        def with_w(wvec):
+            return prob._replace(weights=ObjectiveWeights(**dict(zip(_TRACED_WEIGHTS, wvec)), cvar_alpha=alpha))
+
+        if name == "objective":
+            fn = jax.jit(lambda raws, keys, wv: objective_batch(with_w(wv), raws, keys))
+        elif name == "objective_aux":
+            fn = jax.jit(lambda raws, keys, wv: objective_batch(with_w(wv), raws, keys, aux=True))
+        else:
+            fn = jax.jit(lambda raw, keys, width, ratio, wv: pathwise_objective_grad(with_w(wv), raw, keys, width,
+                                                                                   ratio), static_argnums=3)
+        _JITTED[k] = (prob, fn)  # the problem is kept alive with its function (the key holds ids)
+    return _JITTED[k][1]
+
+
+def _wvec(prob):
+    return jnp.asarray([getattr(prob.weights, n) for n in _TRACED_WEIGHTS])
+
+
+def _objective_jit(prob, raws, keys, aux=False):
+    return _jitted(prob, "objective_aux" if aux else "objective")(raws, keys, _wvec(prob))
+
+
 def _pathwise_jit(prob, raw, keys, width, ratio):
-    return pathwise_grad(lambda r: _loss_rows(prob, r, keys, width), raw, _tail_weights(prob.weights), ratio=ratio)
-
-
-_objective_jit = eqx.filter_jit(objective_batch)
+    return _jitted(prob, "pathwise")(raw, keys, width, float(ratio), _wvec(prob))
 
 
 def save_checkpoint(path, state: TuneState, history: list, extra: dict | None = None):
@@ -175,17 +246,18 @@ def load_checkpoint(path, template: TuneState):
     return state, history
 
 
-def cma_es_search(prob, raw0, *, budget_rollouts, sigma0=0.5, popsize=16, seed=0, key):
+def cma_es_search(prob, raw0, *, budget_rollouts, sigma0=0.3, popsize=16, seed=0, key, refresh=10):
     """pycma's CMA-ES (Hansen) on the same objective, batch and horizon, until ``budget_rollouts`` rollouts
-    (``popsize x batch`` per generation, each generation on a fresh batch). Returns ``(best_raw, history)``;
-    the returned design is CMA-ES's mean (its estimate of the optimum under noise)."""
+    (``popsize x batch`` per generation; batch ``g // refresh`` at generation ``g``, the tuner's schedule).
+    Returns ``(best_raw, history)``; the returned design is CMA-ES's mean (its estimate of the optimum under
+    noise)."""
     import cma
 
     es = cma.CMAEvolutionStrategy(np.asarray(raw0, np.float64), sigma0,
                                   {"popsize": popsize, "seed": seed + 1, "verbose": -9})
     used, gen, hist = 0, 0, []
     while used + popsize * prob.batch <= budget_rollouts:
-        keys = jax.random.split(jax.random.fold_in(key, gen), prob.batch)
+        keys = batch_keys(key, gen // max(refresh, 1), prob.batch)
         xs = es.ask()
         f = np.asarray(_objective_jit(prob, jnp.asarray(np.stack(xs)), keys))
         es.tell(xs, f.tolist())
@@ -196,9 +268,10 @@ def cma_es_search(prob, raw0, *, budget_rollouts, sigma0=0.5, popsize=16, seed=0
 
 
 def random_search(prob, raw0, *, budget_rollouts, radius=1.5, per_call=16, key):
-    """Uniform random search in a box of half-width ``radius`` (raw coordinates) around ``raw0``, each candidate on
-    the same fixed batch; the best of ``budget_rollouts / batch`` candidates. Returns ``(best_raw, history)``."""
-    keys = jax.random.split(jax.random.fold_in(key, 10**6), prob.batch)
+    """Uniform random search in a box of half-width ``radius`` (raw log-space coordinates: a factor up to
+    ``e^radius`` on each gain's excess and slope) around ``raw0``, each candidate on the same fixed batch; the best of
+    ``budget_rollouts / batch`` candidates. Returns ``(best_raw, history)``."""
+    keys = batch_keys(key, 0, prob.batch)
     f = lambda r: _objective_jit(prob, r, keys)  # noqa: E731
     n_cand = budget_rollouts // prob.batch
     best, best_f, used, hist, i = jnp.asarray(raw0), np.inf, 0, [], 0

@@ -67,14 +67,17 @@ def robust_rows(jac, weights, *, ratio=100.0):
     return g, var, 1.0 - jnp.mean(keep)
 
 
-def pathwise_grad(loss_rows, theta, weights_fn, *, ratio=100.0):
-    """``(g, var, info)``: ``loss_rows(theta) -> (B,)`` per-realisation losses (differentiable: the smoothed law);
-    ``weights_fn(losses) -> (B,)`` the objective's weight of each row (mean: ``1/B``; CVaR: the tail rows').
-    The Jacobian is taken in forward mode (``jax.jacfwd``)."""
-    losses, jac = _value_and_jacfwd(loss_rows, theta)
-    g, var, dropped = robust_rows(jac, weights_fn(losses), ratio=ratio)
-    norms = jnp.sqrt(jnp.sum(jnp.where(jnp.isfinite(jac), jac, 0.0) ** 2, 1))
-    return g, var, {"losses": losses, "dropped": dropped, "row_norms": norms}
+def pathwise_grad(value_fn, theta, combine, *, ratio=100.0):
+    """``(g, var, info)``: ``value_fn(theta) -> (K,)`` values (differentiable: the smoothed law), and
+    ``combine(values, jac (K, P)) -> (rows (B, P), weights (B,), info)`` the per-realisation gradient rows and the
+    objective's weight of each (mean: ``1/B``; CVaR: the tail rows'). The Jacobian is taken in forward mode
+    (``jax.jvp`` per parameter, vmapped: memory flat in the horizon); the rows are aggregated by
+    :func:`robust_rows`."""
+    values, jac = _value_and_jacfwd(value_fn, theta)
+    rows, weights, info = combine(values, jac)
+    g, var, dropped = robust_rows(rows, weights, ratio=ratio)
+    norms = jnp.sqrt(jnp.sum(jnp.where(jnp.isfinite(rows), rows, 0.0) ** 2, 1))
+    return g, var, {**info, "dropped": dropped, "row_norms": norms, "rows": rows}
 
 
 def _value_and_jacfwd(f, x):

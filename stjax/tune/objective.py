@@ -3,17 +3,23 @@
 A *design* is a dict ``{"k1", "k2", "surface_slope"}`` of per-joint arrays. :func:`arm_rollouts` simulates
 ``n_designs x n_realisations`` closed loops in one :func:`stjax.simulate_batch` call (the fast engine for the
 plain super-twisting law; the general engine for the conditioned law), sharing the realisations across designs
-(common random numbers, which the antithetic estimator needs).
+(common random numbers, which the antithetic estimator and the derivative-free baselines need).
 
-Per-realisation loss (:func:`realisation_loss`), all terms totals over joints:
+Per realisation (:func:`realisation_terms`, all totals over joints): the tracking term
+``track = min(iae, clip_iae) + w_lost * lost`` (``iae`` the time integral of ``|e|`` [rad s], ``lost`` the
+tracking-loss indicator, which enters the zeroth-order estimator only: it has no derivative), and the cost term
+``cost = w_chat * chattering + w_sat * saturation_fraction`` (``chattering`` the total variation of the applied
+torque per second [N m/s]; ``saturation_fraction`` the share of samples whose *commanded* torque exceeds the limit:
+the plant still saturates, the objective also penalises asking for more). The design's objective
+(:func:`design_objective`) is
 
-    l = iae + w_chat * chattering + w_sat * saturation_fraction + w_lost * lost,
+    J = log( (1 - w_cvar) mean(track) + w_cvar CVaR_alpha(track) ) + mean(cost),
 
-with ``iae`` the time integral of ``|e|`` [rad s], ``chattering`` the total variation of the applied torque per
-second [N m/s], ``saturation_fraction`` the share of samples whose *commanded* torque exceeds the limit (the torque
-penalty: the plant still saturates, the objective also penalises asking for more), and ``lost`` the tracking-loss
-indicator (not differentiable; it enters the zeroth-order estimator only). The batch objective (:func:`aggregate`) is
-``(1 - w_cvar) mean(l) + w_cvar CVaR_alpha(l)``, CVaR the mean of the worst ``1 - alpha`` fraction.
+CVaR the mean of the worst ``1 - alpha`` fraction. Why the logarithm: the tracking term spans four decades between
+the paper's gains and a good design, so that with a plain sum any fixed chattering weight either dominates or
+vanishes; in log form ``w_chat`` is scale-free -- one N m/s of chattering is worth a relative change ``w_chat`` of
+the tracking aggregate, on a 3 s training horizon as on the 19 s held-out one -- and the optimum of the trade-off
+sits where ``d log(IAE) / d chattering = -w_chat``.
 """
 
 from __future__ import annotations
@@ -30,13 +36,14 @@ from ..metrics import LOST_TRACKING_BOUND, Status
 from ..montecarlo import simulate_batch
 from .family import random_phase_disturbance
 
-__all__ = ["ObjectiveWeights", "arm_rollouts", "realisation_loss", "aggregate", "lost_mask", "LOST_THRESHOLD"]
+__all__ = ["ObjectiveWeights", "arm_rollouts", "realisation_terms", "design_objective", "tail_weights", "aggregate",
+           "lost_mask", "LOST_THRESHOLD"]
 
 LOST_THRESHOLD = LOST_TRACKING_BOUND  # [rad] max |e| after the transient on any joint
 
 
 class ObjectiveWeights(NamedTuple):
-    chattering: float = 1e-4  # per N m/s
+    chattering: float = 0.01  # per N m/s, on the log of the tracking aggregate
     saturation: float = 1.0
     lost: float = 1.0
     cvar: float = 0.5
@@ -76,20 +83,35 @@ def lost_mask(metrics, status):
     return jnp.any(metrics["max_abs_error_after_transient"] > LOST_THRESHOLD, -1) | (status != Status.OK)
 
 
-def realisation_loss(metrics, status, w: ObjectiveWeights, *, with_lost=True):
-    """Per-realisation loss (module docstring); a failed or non-finite realisation gets the clipped maximum."""
+def realisation_terms(metrics, status, w: ObjectiveWeights, *, with_lost=True):
+    """``(track, cost)`` per realisation (module docstring); a failed or non-finite realisation gets the clipped
+    maximum tracking term and no cost (its chattering is not a number)."""
     iae = jnp.sum(metrics["iae_integral"], -1)
     chat = jnp.sum(metrics["chattering_index"], -1)
     sat = jnp.sum(metrics["saturation_fraction"], -1)
     # A simulation failure (non-finite state, state bound) vs a loss of tracking (stjax.Status.LOST_TRACKING, or the
     # error above LOST_THRESHOLD after the transient): the latter keeps its metrics and pays the `lost` penalty.
     failed = (status == Status.NONFINITE) | (status == Status.BOUND)
-    lost = lost_mask(metrics, status)
-    l = jnp.minimum(iae, w.clip_iae) + w.chattering * chat + w.saturation * sat
+    track = jnp.minimum(iae, w.clip_iae)
     if with_lost:
-        l = l + w.lost * lost
-    bad = failed | ~jnp.isfinite(l)
-    return jnp.where(bad, w.clip_iae + w.lost, l)
+        track = track + w.lost * lost_mask(metrics, status)
+    cost = w.chattering * chat + w.saturation * sat
+    bad = failed | ~jnp.isfinite(track) | ~jnp.isfinite(cost)
+    return jnp.where(bad, w.clip_iae + w.lost, track), jnp.where(bad, 0.0, cost)
+
+
+def design_objective(track, cost, w: ObjectiveWeights, axis=-1):
+    """``J = log(aggregate(track)) + mean(cost)`` along the realisations' ``axis``."""
+    return jnp.log(aggregate(track, w, axis=axis)) + cost.mean(axis)
+
+
+def tail_weights(track, w: ObjectiveWeights):
+    """The weight of each realisation in :func:`aggregate` (``(B,)``, summing to 1): ``(1 - w_cvar) / B`` plus
+    ``w_cvar / k`` on the ``k`` worst."""
+    n = track.shape[0]
+    k = max(1, int(np.ceil((1 - w.cvar_alpha) * n)))
+    tail = track >= jnp.sort(track)[n - k]  # ties at the threshold share the tail's weight
+    return (1 - w.cvar) / n + w.cvar * tail / jnp.sum(tail)
 
 
 def aggregate(losses, w: ObjectiveWeights, axis=-1):

@@ -20,14 +20,26 @@ def plot_report(result, out, plant, task, designs, kind_of, hkey, iae_arrays):
     import matplotlib.pyplot as plt
 
     # convergence
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, axs = plt.subplots(1, 2, figsize=(11, 4))
+    ax = axs[0]
     for kind, hist in result["history"].items():
-        ax.plot([h["rollouts"] for h in hist], [h["objective"] for h in hist], label=f"Adam ({kind}, batch objective)")
+        ax.plot([h["rollouts"] for h in hist], [h["objective"] for h in hist], label=f"ZO-Adam ({kind}, batch objective)")
     for name, hist in result["baseline_history"].items():
         if hist:
             ax.plot([h["rollouts"] for h in hist], [h["best"] for h in hist], "--", label=f"{name} (best on batch)")
-    ax.set_xlabel("rollouts used"); ax.set_ylabel("objective (training batch)"); ax.set_yscale("log")
-    ax.legend(fontsize=7); fig.tight_layout(); fig.savefig(out / "convergence.png", dpi=120); plt.close(fig)
+    ax.set_xlabel("rollouts used"); ax.set_ylabel("objective J (training batch; log-IAE + chattering)")
+    ax.legend(fontsize=7)
+    ax = axs[1]
+    for kind, hist in result["history"].items():
+        it = [h["iteration"] for h in hist]
+        sl = np.asarray([h.get("surface_slope", [np.nan] * 4) for h in hist])
+        mg = np.asarray([h.get("k2_over_L", [np.nan] * 4) for h in hist])
+        for j in range(sl.shape[1]):
+            ax.plot(it, sl[:, j], "-", color=f"C{j}", label=f"slope, joint {j + 1} ({kind})")
+            ax.plot(it, 100 * mg[:, j], ":", color=f"C{j}", label=f"100 k2/L, joint {j + 1} ({kind})")
+    ax.set_yscale("log"); ax.set_xlabel("iteration"); ax.set_ylabel("surface slope [1/s]  /  100 k2 / L")
+    ax.legend(fontsize=5, ncol=2)
+    fig.tight_layout(); fig.savefig(out / "convergence.png", dpi=120); plt.close(fig)
 
     # held-out IAE distributions
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -46,8 +58,8 @@ def plot_report(result, out, plant, task, designs, kind_of, hkey, iae_arrays):
     for name, m in h.items():
         style = {"tuned": ("r*", 12), "paper": ("ks", 7), "cma_es": ("b^", 8), "random_search": ("gv", 8),
                  "plain_st_tuned": ("m*", 10), "initial": ("co", 6)}.get(name, ("x", 5))
-        ax.plot(m["chattering_index"], m["iae_mean"], style[0], ms=style[1], color=None if name.startswith("hand")
-                else None, label=None if name.startswith("hand") else name)
+        ax.plot(m["chattering_index"], m["iae_mean"], style[0], ms=style[1],
+                label=None if name.startswith("hand") else name)
         if name.startswith("hand"):
             ax.annotate(name[5:], (m["chattering_index"], m["iae_mean"]), fontsize=5)
     ax.set_xscale("log"); ax.set_yscale("log"); ax.set_xlabel("chattering index [N m/s]")

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..metrics import LOST_TRACKING_BOUND, Status
 
-__all__ = ["lost_tracking", "design_metrics", "check_tuned_json"]
+__all__ = ["lost_tracking", "design_metrics", "check_tuned_json", "arm_st_targets"]
 
 
 def lost_tracking(metrics: dict, status, threshold: float = LOST_TRACKING_BOUND) -> np.ndarray:
@@ -97,3 +97,28 @@ def check_tuned_json(d: dict, target: str = "arm-st") -> None:
     need(isinstance(d["wall_time_s"], (int, float)), "wall_time_s must be a number")
     need(isinstance(d["family"], dict) and "training" in d["family"] and "heldout" in d["family"],
          "family must describe the training and held-out families")
+
+
+def arm_st_targets(d: dict, name: str = "tuned") -> dict:
+    """The tuning issue's arm-st targets evaluated on a tuned.json's held-out statistics for design ``name``:
+    tracking loss <= 0.1 %, peak applied torque within the limit, per-joint Seeber-Horn for the family's L, and
+    domination of the hand grid at the design's own chattering (for every hand point whose chattering index is at
+    least the design's, a mean IAE at least 30 % lower), at or below the chattering of the hand point m = 2,
+    slope = 20."""
+    h = d["heldout"]
+    t = h["full"][name] if name in h.get("full", {}) else h[name]
+    cert = h.get("certificates", {}).get(name, d["certificate"])
+    above = [p for p in h["hand"] if p["chattering_index"] >= t["chattering_index"]]
+    beaten = [p for p in above if t["iae_mean"] <= 0.7 * p["iae_mean"]]
+    ref = [p for p in h["hand"] if p["m"] == 2.0 and p["slope"] == 20.0]
+    return {
+        "n_heldout": int(h["n"]),
+        "lost_le_0.1pct": bool(t["lost_tracking_rate"] <= 1e-3),
+        "peak_torque_within_limit": bool(t["peak_torque"] <= d["torque_limit"] * (1 + 1e-9)),
+        "seeber_horn_per_joint": bool(cert["seeber_horn"]),
+        "hand_points_at_or_above_chattering": len(above),
+        "hand_points_beaten_by_30pct": len(beaten),
+        "dominates_hand_grid": bool(len(above) == len(beaten)),
+        "chattering_at_or_below_m2_s20": bool(ref and t["chattering_index"] <= ref[0]["chattering_index"]),
+        "iae_ratio_to_best_hand_above": (min(t["iae_mean"] / p["iae_mean"] for p in above) if above else None),
+    }

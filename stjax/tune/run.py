@@ -3,6 +3,7 @@ rollouts, held-out verification and the report (tuned.json, figures)."""
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 from pathlib import Path
@@ -36,13 +37,31 @@ def task_torque_margin(arm, task, tau_max, f_max=0.8, horizon=19.0, n_times=1901
     return np.asarray(tau_max) - need - f_max, need
 
 
+@functools.lru_cache(maxsize=8)
+def _family(lim: float, n_samples: int):
+    """The arm, task, plant, family L and task torque margin at the limit ``lim`` (cached: every run in one process
+    shares these compiled look-ups)."""
+    arm = anthropomorphic_arm()
+    task = arm_paper_task(arm)
+    plant = ManipulatorPlant(arm, tau_max=np.full(4, lim))
+    fam = family_rate_bound(arm, task, n_samples=n_samples)
+    margin, need = task_torque_margin(arm, task, lim)
+    return arm, task, plant, fam, margin, need
+
+
+def _train_backend(kind):
+    """The forward engine of the training rollouts: the whole-loop GPU kernel on a GPU for the plain law (the
+    zeroth-order estimator and the baselines need forward rollouts only), else the default."""
+    return "pallas" if kind == "st" and jax.default_backend() == "gpu" else "auto"
+
+
 def _lst(d):
     return {k: np.asarray(v).tolist() for k, v in d.items()}
 
 
 def _short(m):
-    keys = ("iae_mean", "iae_p50", "iae_p95", "iae_max", "lost_tracking_rate", "peak_torque", "saturation_fraction",
-            "chattering_index", "n_failed", "wall_s", "rollouts")
+    keys = ("iae_mean", "iae_p50", "iae_p95", "iae_max", "lost_tracking_rate", "n_lost", "peak_torque",
+            "saturation_fraction", "chattering_index", "objective", "n_failed", "wall_s", "rollouts")
     return {k: m[k] for k in keys if k in m}
 
 
@@ -64,7 +83,9 @@ def _train(prob, raw0, tcfg, key, ckpt, resume, progress, label):
         save_checkpoint(ckpt, state, history)
         if bar is not None:
             cert = bool(np.all(np.asarray(arm_st_from_raw(state.raw, prob.L)["k2"]) > np.asarray(prob.L)))
-            bar.set_postfix(obj=f"{log['objective']:.4g}", viol=f"{log.get('saturation', float('nan')):.3g}",
+            bar.set_postfix(obj=f"{log['objective']:.4g}", iae=f"{log.get('iae', float('nan')):.3g}",
+                            chat=f"{log.get('chattering', float('nan')):.4g}",
+                            viol=f"{log.get('saturation', float('nan')):.3g}",
                             lost=f"{log.get('lost', float('nan')):.2f}", cert=cert)
             bar.update(1)
     if bar is not None:
@@ -74,17 +95,13 @@ def _train(prob, raw0, tcfg, key, ckpt, resume, progress, label):
 
 def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st") -> dict:
     t_start = time.perf_counter()
-    arm = anthropomorphic_arm()
-    task = arm_paper_task(arm)
     lim = float(cfg["torque_limit"])
-    plant = ManipulatorPlant(arm, tau_max=np.full(4, lim))
-    fam = family_rate_bound(arm, task, n_samples=max(int(cfg["L_samples"]), 1))
+    arm, task, plant, fam, margin, need = _family(lim, max(int(cfg["L_samples"]), 1))
     L = np.asarray(fam["worst"])
-    margin, need = task_torque_margin(arm, task, lim)
     w = ObjectiveWeights(cfg["w_chattering"], cfg["w_saturation"], cfg["w_lost"], cfg["w_cvar"], cfg["cvar_alpha"])
     tcfg = TuneConfig(estimator=cfg["estimator"], iterations=int(cfg["iterations"]),
                       learning_rate=cfg["learning_rate"], lr_final=cfg["lr_final"], sigma=cfg["sigma"],
-                      n_pairs=int(cfg["n_pairs"]))
+                      n_pairs=int(cfg["n_pairs"]), refresh=int(cfg["refresh"]))
     key = jax.random.PRNGKey(int(cfg["seed"]))
     m0, s0 = cfg["init_margin"], cfg["init_slope"]
     raw0 = arm_st_to_raw(1.5 * np.sqrt(m0 * L), 1.1 * m0 * L, s0, L)
@@ -92,7 +109,8 @@ def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st"
     trained, histories, rollouts = {}, {}, {}
     for kind in kinds:
         prob = ArmTuningProblem(plant, task, jnp.asarray(L), kind=kind, horizon=float(cfg["train_horizon_s"]),
-                                batch=int(cfg["train_batch"]), dt=float(cfg["dt"]), weights=w)
+                                batch=int(cfg["train_batch"]), dt=float(cfg["dt"]), weights=w,
+                                backend=_train_backend(kind))
         state, hist = _train(prob, raw0, tcfg, key, out / f"checkpoint_{kind}.npz", resume, progress,
                              f"tune {kind} ({tcfg.estimator})")
         trained[kind] = state.raw
@@ -100,17 +118,29 @@ def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st"
         rollouts[kind] = int(state.rollouts)
     main_kind = cfg["kind"]
     prob = ArmTuningProblem(plant, task, jnp.asarray(L), kind=main_kind, horizon=float(cfg["train_horizon_s"]),
-                            batch=int(cfg["train_batch"]), dt=float(cfg["dt"]), weights=w)
+                            batch=int(cfg["train_batch"]), dt=float(cfg["dt"]), weights=w,
+                            backend=_train_backend(main_kind))
     budget = rollouts[main_kind]
+    budget_b = int(round(budget * float(cfg["baseline_budget_factor"])))
     baselines = {}
     if cfg["baselines"]:
         t0 = time.perf_counter()
-        cma_raw, cma_hist = cma_es_search(prob, raw0, budget_rollouts=budget, popsize=2 * tcfg.n_pairs + 1,
-                                          seed=int(cfg["seed"]), key=jax.random.fold_in(key, 7))
+        cma_raw, cma_hist = cma_es_search(prob, raw0, budget_rollouts=budget_b, popsize=2 * tcfg.n_pairs + 1,
+                                          sigma0=float(cfg["cma_sigma0"]), seed=int(cfg["seed"]),
+                                          key=jax.random.fold_in(key, 7), refresh=tcfg.refresh)
         baselines["cma_es"] = (cma_raw, cma_hist, time.perf_counter() - t0)
         t0 = time.perf_counter()
-        rs_raw, rs_hist = random_search(prob, raw0, budget_rollouts=budget, key=jax.random.fold_in(key, 8))
+        # candidates per call = the tuner's designs per iteration: one compiled objective serves all three methods
+        rs_raw, rs_hist = random_search(prob, raw0, budget_rollouts=budget_b, radius=float(cfg["rs_radius"]),
+                                        per_call=2 * tcfg.n_pairs + 1, key=jax.random.fold_in(key, 8))
         baselines["random_search"] = (rs_raw, rs_hist, time.perf_counter() - t0)
+        x = float(cfg["extra_cma_factor"])
+        if x > 0:  # CMA-ES again with x times the tuner's rollouts ("a third of CMA-ES's rollouts": x = 3)
+            t0 = time.perf_counter()
+            raw_x, hist_x = cma_es_search(prob, raw0, budget_rollouts=int(round(budget * x)),
+                                          popsize=2 * tcfg.n_pairs + 1, sigma0=float(cfg["cma_sigma0"]),
+                                          seed=int(cfg["seed"]), key=jax.random.fold_in(key, 7), refresh=tcfg.refresh)
+            baselines[f"cma_es_x{x:g}"] = (raw_x, hist_x, time.perf_counter() - t0)
     designs = {"tuned": arm_st_from_raw(trained[main_kind], jnp.asarray(L)), "paper": paper_design(),
                "initial": arm_st_from_raw(raw0, jnp.asarray(L))}
     kind_of = {"tuned": main_kind, "paper": main_kind, "initial": main_kind}
@@ -120,7 +150,7 @@ def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st"
     for name, (raw, _, _) in baselines.items():
         designs[name] = arm_st_from_raw(raw, jnp.asarray(L))
         kind_of[name] = main_kind
-    grid = hand_grid(L) if cfg["hand_grid"] else []
+    grid = hand_grid(L, cfg["hand_margins"], cfg["hand_slopes"]) if cfg["hand_grid"] else []
     for m, s, d in grid:
         designs[f"hand_m{m:g}_s{s:g}"] = d
         kind_of[f"hand_m{m:g}_s{s:g}"] = main_kind
@@ -134,7 +164,7 @@ def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st"
     t_ver = time.perf_counter()
     held = heldout(plant, task, {k: _lst(v) for k, v in designs.items()}, n=int(cfg["heldout_n"]), key=hkey,
                    horizon=float(cfg["heldout_horizon_s"]), dt=float(cfg["dt"]), kind=kind_of, progress=show,
-                   out_dir=str(out / "heldout_runs") if resume else None)
+                   out_dir=str(out / "heldout_runs") if resume else None, weights=w)
     t_ver = time.perf_counter() - t_ver
     iae_arrays = {k: v.pop("_iae") for k, v in held.items()}
     for name in held:
@@ -159,6 +189,7 @@ def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st"
             "initial": _short(held["initial"]),
             "baseline": _short(held["cma_es"]) if "cma_es" in held else None,
             "random_search": _short(held["random_search"]) if "random_search" in held else None,
+            **{k: _short(held[k]) for k in held if k.startswith("cma_es_x")},
             "hand": [{"m": m, "slope": s, **_short(held[f"hand_m{m:g}_s{s:g}"])} for m, s, _ in grid],
             "n": int(cfg["heldout_n"]), "horizon_s": float(cfg["heldout_horizon_s"]),
             "seed": int(cfg["heldout_seed"]), "wall_s": t_ver,
@@ -166,7 +197,11 @@ def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st"
             "certificates": {k: v["certificate"] for k, v in held.items()},
         },
         "torque_limit": lim,
-        "rollouts_used": {"gradient": budget, "baseline": budget,
+        "rollouts_used": {"gradient": budget,
+                          "baseline": int(baselines["cma_es"][1][-1]["rollouts"]) if baselines.get("cma_es", (0, 0))[1]
+                          else 0,
+                          **{k: int(v[1][-1]["rollouts"]) for k, v in baselines.items() if v[1]},
+                          "baseline_budget": budget_b,
                           "rollout": f"one realisation x {cfg['train_horizon_s']} s at dt = {cfg['dt']} s"},
         "family": {
             "training": {**RANDOM_PHASE_FAMILY, "seed": int(cfg["seed"]), "batch_per_iteration": int(cfg["train_batch"]),
@@ -185,6 +220,10 @@ def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st"
     }
     if main_kind == "cst":
         result["heldout"]["plain_st_tuned"] = _short(held["plain_st_tuned"])
+    if grid:
+        from .report import arm_st_targets
+
+        result["targets"] = {name: arm_st_targets(result, name) for name in held if not name.startswith("hand")}
     try:
         from .plots import plot_report
 

@@ -15,13 +15,24 @@ import numpy as np
 from ..montecarlo import monte_carlo
 from ..stability import seeber_horn_2017
 from .family import random_phase_disturbance
-from .objective import _controller
+from .objective import _controller, design_objective, realisation_terms
 from .report import design_metrics
 
-__all__ = ["hand_grid", "paper_design", "certificate", "heldout"]
+__all__ = ["hand_grid", "paper_design", "certificate", "heldout", "family_fn"]
 
 HAND_MARGINS = (1.5, 2.0, 4.0, 8.0)
 HAND_SLOPES = (2.9, 6.0, 10.0, 20.0, 40.0)
+
+
+_FAMILY_FNS: dict = {}
+
+
+def family_fn(n_dof: int):
+    """``key -> disturbance`` of the random-phase family, one function object per ``n_dof``: the Monte Carlo
+    compile cache is keyed by the function, so every held-out run in a process reuses one compiled chunk."""
+    if n_dof not in _FAMILY_FNS:
+        _FAMILY_FNS[n_dof] = lambda k: random_phase_disturbance(k, n_dof)
+    return _FAMILY_FNS[n_dof]
 
 
 def paper_design(n=4):
@@ -47,12 +58,14 @@ def certificate(design, L):
 
 
 def heldout(plant, task, designs: dict, *, n=1024, key, horizon=19.0, dt=1e-3, kind="st", progress=None,
-            transient_s=5.0, out_dir=None) -> dict:
+            transient_s=5.0, out_dir=None, weights=None) -> dict:
     """``{name: metrics}`` of every design on the same ``n`` held-out realisations (``monte_carlo`` with ``key``),
     exact law, full horizon. ``kind`` is ``"st"``/``"cst"`` or a dict name -> kind. ``progress(name, metrics)``
     is called after each design. With ``out_dir`` each design's chunks are kept in ``out_dir/NAME`` and a rerun
-    with the same arguments reloads them (``monte_carlo``'s resume)."""
-    fam = lambda k: random_phase_disturbance(k, plant.n_dof)  # noqa: E731
+    with the same arguments reloads them (``monte_carlo``'s resume). With ``weights`` (an
+    :class:`~stjax.tune.objective.ObjectiveWeights`) each design's tuning objective on the held-out batch is
+    reported too (``"objective"``: the same formula the tuner minimised, on the full horizon)."""
+    fam = family_fn(plant.n_dof)
     out = {}
     for name, d in designs.items():
         kd = kind[name] if isinstance(kind, dict) else kind
@@ -64,6 +77,9 @@ def heldout(plant, task, designs: dict, *, n=1024, key, horizon=19.0, dt=1e-3, k
         met.update(wall_s=time.perf_counter() - t0, backend=mc.backend, rollouts=n, kind=kd)
         iae = np.asarray(mc.metrics["iae_integral"]).sum(1)
         met["_iae"] = np.where(np.asarray(mc.status) == 0, iae, np.inf)
+        if weights is not None:
+            track, cost = realisation_terms(mc.metrics, np.asarray(mc.status), weights)
+            met["objective"] = float(design_objective(track, cost, weights))
         out[name] = met
         if progress is not None:
             progress(name, met)
