@@ -125,8 +125,8 @@ def test_conditioned_st_integrator_follows_admissible_control(arm):
 def test_pathwise_gradient_matches_central_differences(arm):
     """The forward-mode pathwise gradient of the tuning objective (smoothed law, robust row aggregation) against
     central finite differences of the same objective on the same realisations, at a short horizon where no
-    realisation has left the sliding mode (no row dropped)."""
-    from stjax.tune.diagnostics import finite_difference_grad
+    realisation has left the sliding mode (no row dropped). The differences are of the objective's *values*, taken
+    from the same compiled function's primal output at raw +- h e_i (one compile for both)."""
     from stjax.tune.engine import ArmTuningProblem, pathwise_objective_grad
     from stjax.tune.objective import ObjectiveWeights
 
@@ -136,8 +136,11 @@ def test_pathwise_gradient_matches_central_differences(arm):
                             weights=ObjectiveWeights(saturation=0.0))
     raw = arm_st_to_raw(1.5 * np.sqrt(2 * L4), 2.2 * L4, np.array([20.0, 30.0, 40.0, 50.0]), L4)
     keys = jax.random.split(jax.random.PRNGKey(3), 2)
-    g, _, info = pathwise_objective_grad(prob, raw, keys, jnp.asarray(0.05), 100.0)
-    fd = np.asarray(finite_difference_grad(prob, raw, keys, width=0.05, h=1e-5))
+    fn = jax.jit(lambda r: pathwise_objective_grad(prob, r, keys, jnp.asarray(0.05), 100.0))
+    g, _, info = fn(raw)
+    h = 1e-5
+    E = np.eye(raw.shape[0]) * h
+    fd = np.array([(float(fn(raw + e)[2]["objective"]) - float(fn(raw - e)[2]["objective"])) / (2 * h) for e in E])
     g = np.asarray(g)
     assert float(info["dropped"]) == 0.0
     assert np.all(np.abs(fd) > 0) and np.linalg.norm(fd) > 1e-3  # every coordinate moves the objective

@@ -17,6 +17,7 @@ heldout_n = 2
 heldout_horizon_s = 0.1
 hand_margins = [2.0]
 hand_slopes = [20.0]
+plots = false
 """
 
 

@@ -46,6 +46,7 @@ _COMMON = {
     "baseline_budget_factor": 1.0,  # their rollouts = this x the tuner's
     "extra_cma_factor": 0.0,  # > 0: CMA-ES also with this x the tuner's rollouts (3: "a third of CMA-ES's")
     "hand_grid": True,
+    "plots": True,  # the figures (false: tuned.json only)
     "hand_margins": [1.5, 2.0, 4.0, 8.0],  # the hand grid every report carries (Levant margin m x slope)
     "hand_slopes": [2.9, 6.0, 10.0, 20.0, 40.0],
 }

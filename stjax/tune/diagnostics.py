@@ -91,7 +91,7 @@ def arm_gradient_diagnostics(horizons=(0.25, 0.5, 1.0, 2.0, 4.0, 8.0), *, gains=
     from .params import arm_st_to_raw
     from .run import _family
 
-    _, task, plant, fam, _, _ = _family(float(torque_limit), 1)
+    _, task, plant, fam, _, _ = _family(float(torque_limit), 0)
     L = np.asarray(fam["worst"])
     if gains is None:
         gains = {"k1": 1.5 * np.sqrt(margin * L), "k2": 1.1 * margin * L, "surface_slope": slope}

@@ -76,7 +76,8 @@ def family_rate_bound(arm, task, *, horizon=19.0, n_times=1901, max_amplitude=0.
     Returns ``{"worst": (n,), "sampled": (n,), "nominal": (n,), "t_worst": (n,), "n_times", "n_samples"}`` (NumPy):
     ``worst`` is the exact supremum over phases and amplitudes at the sampled times (module docstring),
     ``sampled`` the maximum over ``n_samples`` drawn realisations (key ``key``, default ``PRNGKey(0)``) of
-    ``|d/dt (M^-1 F)|`` by :func:`stjax.arm_perturbation_derivative`, ``nominal`` the same for the paper's own
+    ``|d/dt (M^-1 F)|`` by :func:`stjax.arm_perturbation_derivative` (``None`` for ``n_samples=0``), ``nominal``
+    the same for the paper's own
     ``F = -0.8 cos(2t + 0.5 q + 0.2 qd)`` (phase 0, amplitude ``max_amplitude``).
     """
     ts = jnp.linspace(0.0, horizon, n_times)
@@ -92,20 +93,21 @@ def family_rate_bound(arm, task, *, horizon=19.0, n_times=1901, max_amplitude=0.
     key = jax.random.PRNGKey(0) if key is None else key
     dists = jax.vmap(lambda k: random_phase_disturbance(k, arm.n_dof, max_amplitude=max_amplitude, omega=omega,
                                                         q_gain=q_gain, qd_gain=qd_gain))(
-        jax.random.split(key, n_samples))
+        jax.random.split(key, max(n_samples, 1)))
 
     def one(F):
         rates = jax.vmap(lambda t, a, b, c: arm_perturbation_derivative(arm, F, t, a, b, c))(ts, q, qd, qdd)
         return jnp.abs(rates).max(0)
 
-    sampled = jax.jit(lambda d: jax.lax.map(one, d, batch_size=64))(dists).max(0)
+    sampled = jax.jit(lambda d: jax.lax.map(one, d, batch_size=64))(dists).max(0) if n_samples > 0 else None
     nominal_F = random_phase_disturbance(jax.random.PRNGKey(0), arm.n_dof, max_amplitude=max_amplitude)
     nominal_F = type(nominal_F)(jnp.full(arm.n_dof, max_amplitude), jnp.full(arm.n_dof, omega),
                                 jnp.full(arm.n_dof, q_gain), jnp.full(arm.n_dof, qd_gain), jnp.zeros(arm.n_dof))
     nominal = jax.jit(one)(nominal_F)
     w = np.asarray(worst_t)
     return {
-        "worst": w.max(0), "t_worst": np.asarray(ts)[w.argmax(0)], "sampled": np.asarray(sampled),
+        "worst": w.max(0), "t_worst": np.asarray(ts)[w.argmax(0)],
+        "sampled": None if sampled is None else np.asarray(sampled),
         "nominal": np.asarray(nominal), "n_times": int(n_times), "n_samples": int(n_samples),
         "along": "reference (q*, qd*, qdd*) of the task",
     }

@@ -96,7 +96,7 @@ def _train(prob, raw0, tcfg, key, ckpt, resume, progress, label):
 def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st") -> dict:
     t_start = time.perf_counter()
     lim = float(cfg["torque_limit"])
-    arm, task, plant, fam, margin, need = _family(lim, max(int(cfg["L_samples"]), 1))
+    arm, task, plant, fam, margin, need = _family(lim, int(cfg["L_samples"]))
     L = np.asarray(fam["worst"])
     w = ObjectiveWeights(cfg["w_chattering"], cfg["w_saturation"], cfg["w_lost"], cfg["w_cvar"], cfg["cvar_alpha"])
     tcfg = TuneConfig(estimator=cfg["estimator"], iterations=int(cfg["iterations"]),
@@ -196,6 +196,7 @@ def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st"
             "full": {k: {kk: vv for kk, vv in v.items() if kk != "certificate"} for k, v in held.items()},
             "certificates": {k: v["certificate"] for k, v in held.items()},
         },
+        "designs": {k: _lst(v) for k, v in designs.items() if not k.startswith("hand")},
         "torque_limit": lim,
         "rollouts_used": {"gradient": budget,
                           "baseline": int(baselines["cma_es"][1][-1]["rollouts"]) if baselines.get("cma_es", (0, 0))[1]
@@ -224,11 +225,12 @@ def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st"
         from .report import arm_st_targets
 
         result["targets"] = {name: arm_st_targets(result, name) for name in held if not name.startswith("hand")}
-    try:
-        from .plots import plot_report
+    if cfg["plots"]:
+        try:
+            from .plots import plot_report
 
-        plot_report(result, out, plant, task, designs, kind_of, hkey, iae_arrays)
-    except Exception as e:  # a figure must not lose the numbers
-        result["plot_error"] = repr(e)
+            plot_report(result, out, plant, task, designs, kind_of, hkey, iae_arrays)
+        except Exception as e:  # a figure must not lose the numbers
+            result["plot_error"] = repr(e)
     result["_resumed_wall_s"] = 0.0
     return result
