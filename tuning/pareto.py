@@ -92,7 +92,7 @@ def main():
             (d / "config.toml").write_text(_toml({**cfg, "w_chattering": w, "baselines": False, "hand_grid": False,
                                                   "heldout_n": base["heldout"]["n"],
                                                   "heldout_seed": base["heldout"]["seed"]}))
-        if d != Path(args.base).parent:
+        if d != Path(args.base).parent and not (d / "tuned.json").exists():  # a finished point is reused
             rc = stjax_main(["tune", "arm-st", "--out", str(d), "--config", str(d / "config.toml"), "--no-progress"])
             if rc != 0:
                 sys.exit(rc)

@@ -120,5 +120,6 @@ def arm_st_targets(d: dict, name: str = "tuned") -> dict:
         "hand_points_beaten_by_30pct": len(beaten),
         "dominates_hand_grid": bool(len(above) == len(beaten)),
         "chattering_at_or_below_m2_s20": bool(ref and t["chattering_index"] <= ref[0]["chattering_index"]),
-        "iae_ratio_to_best_hand_above": (min(t["iae_mean"] / p["iae_mean"] for p in above) if above else None),
+        # the design's mean IAE over the lowest mean IAE among the hand points at or above its chattering
+        "iae_ratio_to_best_hand_above": (t["iae_mean"] / min(p["iae_mean"] for p in above) if above else None),
     }
