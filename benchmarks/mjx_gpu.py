@@ -131,6 +131,7 @@ def run(args):
                        reps=reps, compile_s=compile_s, n_failed=int(np.sum(~np.isfinite(np.asarray(out).sum(-1)))),
                        options=dict(opts, horizon=horizon, plant=type(plant).__name__))
             records.append(rec)
+            _save(args, records)
             print(f"{name} {backend:5s} B={B:6d}: {rec['realisation_steps_per_s']:.3e} rs/s (best {best:.3f} s, "
                   f"compile+first {compile_s:.1f} s)", flush=True)
         for engine in args.engines:
@@ -151,9 +152,23 @@ def run(args):
                        median_s=statistics.median(runs), reps=len(runs), compile_s=r1.timings.get("compile"),
                        n_failed=int(r1.summary["n_failed"]), options=dict(opts, horizon=horizon))
             records.append(rec)
+            _save(args, records)
             print(f"{name} monte-carlo-{engine} (ran {r1.backend}) B={B:6d}: {rec['realisation_steps_per_s']:.3e} rs/s",
                   flush=True)
     return records
+
+
+def _save(args, records):
+    """Write the records measured so far (after each one: a run cut off keeps what it measured)."""
+    if not args.json:
+        return
+    if not hasattr(args, "_old"):
+        args._old = []
+        if os.path.exists(args.json):
+            with open(args.json) as f:
+                args._old = json.load(f)
+    with open(args.json, "w") as f:
+        json.dump(args._old + records, f, indent=1)
 
 
 def main(argv=None) -> int:
@@ -173,12 +188,7 @@ def main(argv=None) -> int:
     args.engines = [e for e in args.engines.split(",") if e]
     records = run(args)
     if args.json:
-        old = []
-        if os.path.exists(args.json):
-            with open(args.json) as f:
-                old = json.load(f)
-        with open(args.json, "w") as f:
-            json.dump(old + records, f, indent=1)
+        _save(args, records)
         print(f"wrote {len(records)} records to {args.json}")
     return 0
 
