@@ -37,7 +37,7 @@ def _max_rel(a, b):
 
 def _report(record_property, name, value):
     print(f"\n[mujoco cross-check] {name}: max error {value:.3e}")
-    record_property(name, value)
+    record_property(name, np.asarray(value).tolist())  # plain floats: xdist's workers send it by execnet
 
 
 def _check(record_property, errs):
