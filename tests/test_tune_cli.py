@@ -48,7 +48,7 @@ def test_unknown_target_and_keys(tmp_path, capsys):
     """`stjax tune` refuses an unimplemented target and a misspelt config key in one line, exit 2, before running."""
     from stjax.cli import main
 
-    assert main(["tune", "exo-istsmc", "--out", str(tmp_path / "o")]) == 2
+    assert main(["tune", "arm-pdplus", "--out", str(tmp_path / "o")]) == 2
     assert "not implemented yet" in capsys.readouterr().err
     bad = tmp_path / "bad.toml"
     bad.write_text("iteratoins = 3\n")

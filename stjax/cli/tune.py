@@ -2,16 +2,17 @@
 
 arm-st: per-joint (k1, k2, surface slope) of the arm's super-twisting controller on the random-phase disturbance
 family at the actuator limit, inside the Seeber-Horn region of the family's per-joint worst-case L; arm-cst: the
-conditioned super-twisting law at a tighter limit, with the plain law tuned beside it. Writes DIR/tuned.json and
-figures; a checkpoint after every iteration lets a rerun with the same DIR resume (``--no-resume`` starts over).
-exo-istsmc and arm-pdplus are refused (not implemented yet). See docs/tuning.md.
+conditioned super-twisting law at a tighter limit, with the plain law tuned beside it; exo-istsmc: the
+exoskeleton's ISTSMC (surface poles, k1, k2, lam) on the paper's case 4 with its case-2 fault randomised. Writes
+DIR/tuned.json and figures; a checkpoint after every iteration lets a rerun with the same DIR resume
+(``--no-resume`` starts over). arm-pdplus is refused (not implemented yet). See docs/tuning.md.
 """
 
 from __future__ import annotations
 
 from ._common import CliError, check_output_folder
 
-HELP = "tune super-twisting gains on the random-phase family: DIR/tuned.json (arm-st, arm-cst)"
+HELP = "tune super-twisting gains: DIR/tuned.json (arm-st, arm-cst: random-phase family; exo-istsmc: case 4 + fault)"
 
 
 def add_arguments(p):

@@ -5,7 +5,10 @@ at the actuator limit, inside the Seeber-Horn region of the family's per-joint w
 arm-cst: the same for the conditioned super-twisting law at a tighter limit, with the plain law tuned beside it.
 Writes DIR/tuned.json, DIR/convergence.png, DIR/before_after.png, DIR/iae_distribution.png and a checkpoint
 (DIR/checkpoint.npz) after every iteration: a rerun with the same DIR resumes (``--no-resume`` starts over); the
-same seed gives the same result. exo-istsmc and arm-pdplus are not implemented yet (a clear error).
+same seed gives the same result.
+exo-istsmc: per-joint surface poles (Hurwitz by construction), k1, k2 and the exponent lam in (-1/2, 0) of the
+exoskeleton's ISTSMC controller, tuned on the paper's case 4 with its case-2 actuator fault randomised (fault gain,
+onset) plus small smooth torques (stjax.tune.exo). arm-pdplus is not implemented yet (a clear error).
 """
 
 from __future__ import annotations
@@ -50,9 +53,52 @@ _COMMON = {
     "hand_margins": [1.5, 2.0, 4.0, 8.0],  # the hand grid every report carries (Levant margin m x slope)
     "hand_slopes": [2.9, 6.0, 10.0, 20.0, 40.0],
 }
+# exo-istsmc: sized for a few minutes on 2 CPU cores (docs/tuning.md, "Exoskeleton"); tuning/exo_istsmc.toml is
+# the larger run.
+_EXO = {
+    "seed": 0,
+    "heldout_seed": 1000,
+    "dt": 1e-3,  # plant RK4 step [s]
+    "Ts": 0.01,  # controller period (the paper's Table 1) [s]
+    "transient_s": 1.0,  # lost tracking: |e| > 0.1 rad on a joint after this time
+    "train_horizon_s": 3.0,
+    "train_batch": 8,
+    "train_fault_onset_s": [1.2, 2.0],
+    "iterations": 24,
+    "estimator": "zo",
+    "learning_rate": 0.25,
+    "lr_final": 0.02,
+    "sigma": 0.1,
+    "n_pairs": 6,
+    "refresh": 8,
+    "cma_sigma0": 0.3,
+    "rs_radius": 1.5,  # random search box half-width in raw coordinates (gains and poles x e^{+-1.5})
+    "fault_gain": [1.0, 1.5],  # joint 2's actuator gain after the fault (case 2: 1.5)
+    "sines_bound": [0.1, 0.1],  # bounds on |w1|, |w2| [N m]
+    "sines_terms": 3,
+    "sines_omega": [0.5, 5.0],
+    "torque_limit": 0.0,  # [N m]; 0: none (the paper names no limit)
+    "w_chattering": 0.01,  # per N m/s, against the log of the tracking aggregate
+    "w_saturation": 1.0,
+    "w_lost": 1.0,
+    "w_cvar": 0.5,
+    "cvar_alpha": 0.9,
+    "heldout_n": 32,
+    "heldout_horizon_s": 15.0,  # the paper's cases 2-4
+    "heldout_fault_onset_s": [4.0, 8.0],  # case 2's 5.9 s inside
+    "baselines": True,
+    "baseline_budget_factor": 1.0,
+    "extra_cma_factor": 0.0,
+    "hand_grid": True,
+    "hand_margins": [0.5, 1.0, 3.0],  # Levant's gains for m L (L of the case-2 fault)
+    "hand_pole_scales": [0.5, 1.0, 2.0],  # x the default's triple pole at -5
+    "case2_runs": True,  # the paper's case 2 itself for paper / default / tuned (and the before/after figure)
+    "plots": True,
+}
 DEFAULTS = {
     "arm-st": {**_COMMON, "torque_limit": 2.5, "kind": "st"},
     "arm-cst": {**_COMMON, "torque_limit": 1.8, "kind": "cst"},
+    "exo-istsmc": _EXO,
 }
 
 
@@ -85,12 +131,15 @@ def load_config(target, path=None) -> dict:
 
 def cli_main(args) -> int:
     cfg = load_config(args.target, args.config)
-    from .run import run_arm
+    if args.target == "exo-istsmc":
+        from .exo_run import run_exo as run
+    else:
+        from .run import run_arm as run
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    result = run_arm(cfg, out, resume=not args.no_resume, progress=not args.no_progress, target=args.target)
+    result = run(cfg, out, resume=not args.no_resume, progress=not args.no_progress, target=args.target)
     result["wall_time_s"] = time.perf_counter() - t0 + result.pop("_resumed_wall_s", 0.0)
     (out / "tuned.json").write_text(json.dumps(result, indent=2))
     print(f"stjax tune {args.target}: wrote {out / 'tuned.json'} ({result['wall_time_s']:.0f} s)")

@@ -24,6 +24,7 @@ derivative-free baselines use the same schedule of batches.
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import NamedTuple
 
@@ -33,12 +34,11 @@ import numpy as np
 import optax
 
 from .estimators import mixed_grad, pathwise_grad, zeroth_order_grad
-from .objective import (ObjectiveWeights, aggregate, arm_rollouts, design_objective, lost_mask,
-                        realisation_terms, tail_weights)
+from .objective import ObjectiveWeights, arm_rollouts, objective_from_metrics, realisation_terms, tail_weights
 from .params import arm_st_from_raw
 
-__all__ = ["ArmTuningProblem", "TuneConfig", "TuneState", "tune_init", "tune_step", "save_checkpoint",
-           "load_checkpoint", "cma_es_search", "random_search"]
+__all__ = ["ArmTuningProblem", "TuneConfig", "TuneState", "tune_init", "tune_step", "train", "save_checkpoint",
+           "load_checkpoint", "cma_es_search", "random_search", "run_baselines"]
 
 
 class TuneConfig(NamedTuple):
@@ -55,6 +55,10 @@ class TuneConfig(NamedTuple):
 
 
 class ArmTuningProblem(NamedTuple):
+    """The arm's tuning problem. The loop (:func:`tune_step`, :func:`train`) and the baselines use a problem only
+    through ``batch``, :meth:`objective`, :meth:`design_log` and :meth:`certified`; another plant's problem with
+    these members (``stjax.tune.exo.ExoTuningProblem``) runs in the same loop."""
+
     plant: object
     task: object
     L: object  # per-joint L the parameterisation certifies
@@ -64,6 +68,20 @@ class ArmTuningProblem(NamedTuple):
     dt: float = 1e-3
     weights: ObjectiveWeights = ObjectiveWeights()
     backend: str = "auto"  # forward rollouts: "auto" (CPU fast path), "pallas" (the GPU kernel), ...
+
+    def objective(self, raws, keys, aux=False):
+        """``(m,)`` objective values of the raw designs ``(m, P)`` on the realisations ``keys`` (compiled once per
+        problem; with ``aux`` also the batch means of :func:`objective_batch`)."""
+        return _objective_jit(self, raws, keys, aux=aux)
+
+    def design_log(self, raw) -> dict:
+        d = arm_st_from_raw(raw, self.L)
+        return {"surface_slope": np.asarray(d["surface_slope"]).tolist(),
+                "k2_over_L": (np.asarray(d["k2"]) / np.asarray(self.L)).tolist()}
+
+    def certified(self, raw) -> bool:
+        """Seeber-Horn's ``k2 > L`` per joint (true by construction; the progress bar shows it)."""
+        return bool(np.all(np.asarray(arm_st_from_raw(raw, self.L)["k2"]) > np.asarray(self.L)))
 
 
 class TuneState(NamedTuple):
@@ -91,13 +109,7 @@ def objective_batch(prob: ArmTuningProblem, raws, keys, *, horizon=None, smooth_
     m, s = arm_rollouts(prob.plant, prob.task, design_batch(prob, raws), keys, kind=prob.kind,
                         horizon=prob.horizon if horizon is None else horizon, dt=prob.dt,
                         smooth_width=smooth_width, backend=prob.backend if smooth_width is None else "auto")
-    track, cost = realisation_terms(m, s, prob.weights, with_lost=with_lost)
-    f = design_objective(track, cost, prob.weights)
-    if not aux:
-        return f
-    lost = lost_mask(m, s)
-    return f, {"saturation": jnp.sum(m["saturation_fraction"], -1).mean(-1), "lost": lost.mean(-1),
-               "iae": jnp.sum(m["iae_integral"], -1).mean(-1), "chattering": jnp.sum(m["chattering_index"], -1).mean(-1)}
+    return objective_from_metrics(m, s, prob.weights, with_lost=with_lost, aux=aux)
 
 
 def batch_keys(key, index, size):
@@ -119,13 +131,16 @@ def tune_step(prob: ArmTuningProblem, state: TuneState, cfg: TuneConfig):
     log = {"iteration": it}
     rollouts = 0
     if cfg.estimator in ("zo", "mix"):
-        f = lambda r: _objective_jit(prob, r, keys, aux=True)  # noqa: E731
+        f = lambda r: prob.objective(r, keys, aux=True)  # noqa: E731
         g_z, v_z, info = zeroth_order_grad(f, state.raw, k_dir, sigma=cfg.sigma, n_pairs=cfg.n_pairs)
         log["objective"] = float(info["f_center"])
         log.update({k: float(v) for k, v in info["aux_center"].items()})
         rollouts += (2 * cfg.n_pairs + 1) * prob.batch
         g = g_z
     if cfg.estimator in ("pathwise", "mix"):
+        if not isinstance(prob, ArmTuningProblem):
+            raise ValueError(f"TuneConfig.estimator {cfg.estimator!r} is implemented for the arm only; use 'zo' "
+                             f"for {type(prob).__name__}.")
         frac = it / max(cfg.iterations - 1, 1)
         width = cfg.width0 * (cfg.width1 / cfg.width0) ** frac
         g_p, v_p, info_p = _pathwise_jit(prob, state.raw, keys, jnp.asarray(width), cfg.drop_ratio)
@@ -142,10 +157,38 @@ def tune_step(prob: ArmTuningProblem, state: TuneState, cfg: TuneConfig):
     raw = optax.apply_updates(state.raw, updates)
     new = TuneState(raw, opt_state, it + 1, state.rollouts + rollouts, state.key)
     log["rollouts"] = new.rollouts
-    d = arm_st_from_raw(raw, prob.L)
-    log["surface_slope"] = np.asarray(d["surface_slope"]).tolist()
-    log["k2_over_L"] = (np.asarray(d["k2"]) / np.asarray(prob.L)).tolist()
+    log.update(prob.design_log(raw))
     return new, log
+
+
+def train(prob, raw0, cfg: TuneConfig, key, ckpt, resume=True, progress=True, label="tune"):
+    """:func:`tune_step` until ``cfg.iterations``, a checkpoint at ``ckpt`` after every iteration; with ``resume``
+    an existing checkpoint is continued (bit for bit). Returns ``(state, history)`` (one log per iteration, with its
+    wall time)."""
+    state = tune_init(prob, raw0, cfg, key)
+    history = []
+    if resume and Path(ckpt).exists():
+        state, history = load_checkpoint(ckpt, state)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=cfg.iterations, initial=state.iteration, desc=label)
+    while state.iteration < cfg.iterations:
+        t0 = time.perf_counter()
+        state, log = tune_step(prob, state, cfg)
+        log["wall_s"] = time.perf_counter() - t0
+        history.append(log)
+        save_checkpoint(ckpt, state, history)
+        if bar is not None:
+            bar.set_postfix(obj=f"{log['objective']:.4g}", iae=f"{log.get('iae', float('nan')):.3g}",
+                            chat=f"{log.get('chattering', float('nan')):.4g}",
+                            viol=f"{log.get('saturation', float('nan')):.3g}",
+                            lost=f"{log.get('lost', float('nan')):.2f}", cert=prob.certified(state.raw))
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    return state, history
 
 
 def _term_rows(prob, raw, keys, width):
@@ -259,7 +302,7 @@ def cma_es_search(prob, raw0, *, budget_rollouts, sigma0=0.3, popsize=16, seed=0
     while used + popsize * prob.batch <= budget_rollouts:
         keys = batch_keys(key, gen // max(refresh, 1), prob.batch)
         xs = es.ask()
-        f = np.asarray(_objective_jit(prob, jnp.asarray(np.stack(xs)), keys))
+        f = np.asarray(prob.objective(jnp.asarray(np.stack(xs)), keys))
         es.tell(xs, f.tolist())
         used += popsize * prob.batch
         gen += 1
@@ -272,7 +315,7 @@ def random_search(prob, raw0, *, budget_rollouts, radius=1.5, per_call=16, key):
     ``e^radius`` on each gain's excess and slope) around ``raw0``, each candidate on the same fixed batch; the best of
     ``budget_rollouts / batch`` candidates. Returns ``(best_raw, history)``."""
     keys = batch_keys(key, 0, prob.batch)
-    f = lambda r: _objective_jit(prob, r, keys)  # noqa: E731
+    f = lambda r: prob.objective(r, keys)  # noqa: E731
     n_cand = budget_rollouts // prob.batch
     best, best_f, used, hist, i = jnp.asarray(raw0), np.inf, 0, [], 0
     while used + per_call * prob.batch <= budget_rollouts and i * per_call < n_cand:
@@ -286,3 +329,29 @@ def random_search(prob, raw0, *, budget_rollouts, radius=1.5, per_call=16, key):
         i += 1
         hist.append({"round": i, "best": best_f, "rollouts": used})
     return best, hist
+
+
+def run_baselines(prob, raw0, cfg: TuneConfig, *, budget, cma_sigma0, rs_radius, seed, key, extra_cma_factor=0.0,
+                  tuner_rollouts=0):
+    """``{name: (raw, history, wall_s)}``: CMA-ES (key ``fold_in(key, 7)``) and random search (``fold_in(key, 8)``)
+    on ``prob``'s objective with ``budget`` rollouts each, ``2 n_pairs + 1`` candidates per call (the tuner's
+    designs per iteration: one compiled objective serves all three methods); with ``extra_cma_factor > 0`` CMA-ES
+    also with that many times ``tuner_rollouts`` (``"cma_es_x{factor}"``)."""
+    pop = 2 * cfg.n_pairs + 1
+    out = {}
+    t0 = time.perf_counter()
+    raw, hist = cma_es_search(prob, raw0, budget_rollouts=budget, popsize=pop, sigma0=float(cma_sigma0),
+                              seed=int(seed), key=jax.random.fold_in(key, 7), refresh=cfg.refresh)
+    out["cma_es"] = (raw, hist, time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    raw, hist = random_search(prob, raw0, budget_rollouts=budget, radius=float(rs_radius), per_call=pop,
+                              key=jax.random.fold_in(key, 8))
+    out["random_search"] = (raw, hist, time.perf_counter() - t0)
+    x = float(extra_cma_factor)
+    if x > 0:  # "a third of CMA-ES's rollouts": x = 3
+        t0 = time.perf_counter()
+        raw, hist = cma_es_search(prob, raw0, budget_rollouts=int(round(tuner_rollouts * x)), popsize=pop,
+                                  sigma0=float(cma_sigma0), seed=int(seed), key=jax.random.fold_in(key, 7),
+                                  refresh=cfg.refresh)
+        out[f"cma_es_x{x:g}"] = (raw, hist, time.perf_counter() - t0)
+    return out

@@ -36,8 +36,8 @@ from ..metrics import LOST_TRACKING_BOUND, Status
 from ..montecarlo import simulate_batch
 from .family import random_phase_disturbance
 
-__all__ = ["ObjectiveWeights", "arm_rollouts", "realisation_terms", "design_objective", "tail_weights", "aggregate",
-           "lost_mask", "LOST_THRESHOLD"]
+__all__ = ["ObjectiveWeights", "arm_rollouts", "realisation_terms", "design_objective", "objective_from_metrics",
+           "tail_weights", "aggregate", "lost_mask", "LOST_THRESHOLD"]
 
 LOST_THRESHOLD = LOST_TRACKING_BOUND  # [rad] max |e| after the transient on any joint
 
@@ -103,6 +103,21 @@ def realisation_terms(metrics, status, w: ObjectiveWeights, *, with_lost=True):
 def design_objective(track, cost, w: ObjectiveWeights, axis=-1):
     """``J = log(aggregate(track)) + mean(cost)`` along the realisations' ``axis``."""
     return jnp.log(aggregate(track, w, axis=axis)) + cost.mean(axis)
+
+
+def objective_from_metrics(metrics, status, w: ObjectiveWeights, *, with_lost=True, aux=False):
+    """``(n_designs,)`` objective values from the ``(n_designs, n_real)`` metrics and status of a batch of rollouts
+    (any plant: it reads only the shared metrics); with ``aux`` also ``{"saturation", "lost", "iae", "chattering"}``
+    per design (batch means: commanded-torque saturation fraction summed over joints, tracking-loss share, IAE,
+    chattering index)."""
+    track, cost = realisation_terms(metrics, status, w, with_lost=with_lost)
+    f = design_objective(track, cost, w)
+    if not aux:
+        return f
+    lost = lost_mask(metrics, status)
+    m = metrics
+    return f, {"saturation": jnp.sum(m["saturation_fraction"], -1).mean(-1), "lost": lost.mean(-1),
+               "iae": jnp.sum(m["iae_integral"], -1).mean(-1), "chattering": jnp.sum(m["chattering_index"], -1).mean(-1)}
 
 
 def tail_weights(track, w: ObjectiveWeights):

@@ -17,8 +17,7 @@ from ..plants.base import ManipulatorPlant
 from ..plants.arm import anthropomorphic_arm
 from ..plants.manipulator import inverse_dynamics
 from ..tasks import arm_paper_task, time_derivatives
-from .engine import (ArmTuningProblem, TuneConfig, cma_es_search, load_checkpoint, random_search, save_checkpoint,
-                     tune_init, tune_step)
+from .engine import ArmTuningProblem, TuneConfig, run_baselines, train
 from .family import RANDOM_PHASE_FAMILY, family_rate_bound
 from .objective import ObjectiveWeights
 from .params import arm_st_from_raw, arm_st_to_raw
@@ -65,34 +64,6 @@ def _short(m):
     return {k: m[k] for k in keys if k in m}
 
 
-def _train(prob, raw0, tcfg, key, ckpt, resume, progress, label):
-    state = tune_init(prob, raw0, tcfg, key)
-    history = []
-    if resume and ckpt.exists():
-        state, history = load_checkpoint(ckpt, state)
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=tcfg.iterations, initial=state.iteration, desc=label)
-    while state.iteration < tcfg.iterations:
-        t0 = time.perf_counter()
-        state, log = tune_step(prob, state, tcfg)
-        log["wall_s"] = time.perf_counter() - t0
-        history.append(log)
-        save_checkpoint(ckpt, state, history)
-        if bar is not None:
-            cert = bool(np.all(np.asarray(arm_st_from_raw(state.raw, prob.L)["k2"]) > np.asarray(prob.L)))
-            bar.set_postfix(obj=f"{log['objective']:.4g}", iae=f"{log.get('iae', float('nan')):.3g}",
-                            chat=f"{log.get('chattering', float('nan')):.4g}",
-                            viol=f"{log.get('saturation', float('nan')):.3g}",
-                            lost=f"{log.get('lost', float('nan')):.2f}", cert=cert)
-            bar.update(1)
-    if bar is not None:
-        bar.close()
-    return state, history
-
-
 def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st") -> dict:
     t_start = time.perf_counter()
     lim = float(cfg["torque_limit"])
@@ -111,8 +82,8 @@ def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st"
         prob = ArmTuningProblem(plant, task, jnp.asarray(L), kind=kind, horizon=float(cfg["train_horizon_s"]),
                                 batch=int(cfg["train_batch"]), dt=float(cfg["dt"]), weights=w,
                                 backend=_train_backend(kind))
-        state, hist = _train(prob, raw0, tcfg, key, out / f"checkpoint_{kind}.npz", resume, progress,
-                             f"tune {kind} ({tcfg.estimator})")
+        state, hist = train(prob, raw0, tcfg, key, out / f"checkpoint_{kind}.npz", resume, progress,
+                            f"tune {kind} ({tcfg.estimator})")
         trained[kind] = state.raw
         histories[kind] = hist
         rollouts[kind] = int(state.rollouts)
@@ -124,23 +95,9 @@ def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st"
     budget_b = int(round(budget * float(cfg["baseline_budget_factor"])))
     baselines = {}
     if cfg["baselines"]:
-        t0 = time.perf_counter()
-        cma_raw, cma_hist = cma_es_search(prob, raw0, budget_rollouts=budget_b, popsize=2 * tcfg.n_pairs + 1,
-                                          sigma0=float(cfg["cma_sigma0"]), seed=int(cfg["seed"]),
-                                          key=jax.random.fold_in(key, 7), refresh=tcfg.refresh)
-        baselines["cma_es"] = (cma_raw, cma_hist, time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        # candidates per call = the tuner's designs per iteration: one compiled objective serves all three methods
-        rs_raw, rs_hist = random_search(prob, raw0, budget_rollouts=budget_b, radius=float(cfg["rs_radius"]),
-                                        per_call=2 * tcfg.n_pairs + 1, key=jax.random.fold_in(key, 8))
-        baselines["random_search"] = (rs_raw, rs_hist, time.perf_counter() - t0)
-        x = float(cfg["extra_cma_factor"])
-        if x > 0:  # CMA-ES again with x times the tuner's rollouts ("a third of CMA-ES's rollouts": x = 3)
-            t0 = time.perf_counter()
-            raw_x, hist_x = cma_es_search(prob, raw0, budget_rollouts=int(round(budget * x)),
-                                          popsize=2 * tcfg.n_pairs + 1, sigma0=float(cfg["cma_sigma0"]),
-                                          seed=int(cfg["seed"]), key=jax.random.fold_in(key, 7), refresh=tcfg.refresh)
-            baselines[f"cma_es_x{x:g}"] = (raw_x, hist_x, time.perf_counter() - t0)
+        baselines = run_baselines(prob, raw0, tcfg, budget=budget_b, cma_sigma0=cfg["cma_sigma0"],
+                                  rs_radius=cfg["rs_radius"], seed=cfg["seed"], key=key,
+                                  extra_cma_factor=cfg["extra_cma_factor"], tuner_rollouts=budget)
     designs = {"tuned": arm_st_from_raw(trained[main_kind], jnp.asarray(L)), "paper": paper_design(),
                "initial": arm_st_from_raw(raw0, jnp.asarray(L))}
     kind_of = {"tuned": main_kind, "paper": main_kind, "initial": main_kind}
