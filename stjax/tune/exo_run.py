@@ -113,6 +113,9 @@ def exo_certificate(design, L) -> dict:
             "holds_per_joint": unp, "holds": bool(all(u is True for u in unp)),
             "super_twisting_certificates": "not applicable for lam != -1/2 (Seeber-Horn 2017, Levant 1998 cover the "
                                            "classic law only); under the fault expect a bounded residual",
+            "paper_theorem_1": "ultimate boundedness of (s, z) (Zhang, Zhang & Sun 2023, Theorem 1) for k1 >= "
+                               "2^(-lam/(1+lam)) (eps1 + eps2 + eps3 + 1); the eps_i are not given in closed form, "
+                               "so it is not checked",
             "certified_for_L": [bool(r.certified) for r in reps], "L": float(L),
             "reports": [r.as_dict() for r in reps],
         },
