@@ -64,7 +64,7 @@ _EXO = {
     "train_horizon_s": 3.0,
     "train_batch": 8,
     "train_fault_onset_s": [1.2, 2.0],
-    "iterations": 24,
+    "iterations": 36,
     "estimator": "zo",
     "learning_rate": 0.25,
     "lr_final": 0.02,
@@ -74,7 +74,7 @@ _EXO = {
     "cma_sigma0": 0.3,
     "rs_radius": 1.5,  # random search box half-width in raw coordinates (gains and poles x e^{+-1.5})
     "fault_gain": [1.0, 1.5],  # joint 2's actuator gain after the fault (case 2: 1.5)
-    "sines_bound": [0.1, 0.1],  # bounds on |w1|, |w2| [N m]
+    "sines_bound": [0.01, 0.1],  # bounds on |w1| (link side, unmatched), |w2| (motor side) [N m]
     "sines_terms": 3,
     "sines_omega": [0.5, 5.0],
     "torque_limit": 0.0,  # [N m]; 0: none (the paper names no limit)
@@ -83,7 +83,7 @@ _EXO = {
     "w_lost": 1.0,
     "w_cvar": 0.5,
     "cvar_alpha": 0.9,
-    "heldout_n": 32,
+    "heldout_n": 64,
     "heldout_horizon_s": 15.0,  # the paper's cases 2-4
     "heldout_fault_onset_s": [4.0, 8.0],  # case 2's 5.9 s inside
     "baselines": True,

@@ -19,9 +19,11 @@ Parameterisation (:func:`exo_istsmc_from_raw`, :func:`exo_istsmc_to_raw`): one r
 Training family (:class:`ExoFaultFamily`): the case-4 sine task from rest at the static equilibrium, with, per
 realisation, the case-2 fault -- the torque output of joint 2 multiplied by a gain ``g ~ U[1, 1.5]`` (case 2:
 ``g = 1.5``; ``g = 1`` is the healthy case 4) from an onset ``t_f ~ U[onset]`` rounded to the controller period --
-and smooth additive torques on the link and motor sides (:meth:`stjax.SumOfSinesExoDisturbance.sample`, bounds
-``|w1|, |w2| <= 0.1`` N m by default: the paper's Assumption 1 names bounded smooth disturbances but no size, so
-this size is our choice). The objective is the arm's (:mod:`stjax.tune.objective`): the log of 0.5 mean + 0.5
+and smooth additive torques on the link and motor sides (:meth:`stjax.SumOfSinesExoDisturbance.sample`; the
+paper's Assumption 1 names bounded smooth disturbances but no size, so the bounds are our choice: the CLI's
+default ``|w1| <= 0.01``, ``|w2| <= 0.1`` N m. The link-side ``w1`` is unmatched and the surface sees only the
+nominal model, so it leaves a tracking bias of about ``c3 M^-1 w1 / c1``; docs/tuning.md has the measured
+effect of 0.1 N m). The objective is the arm's (:mod:`stjax.tune.objective`): the log of 0.5 mean + 0.5
 CVaR_0.9 of the per-realisation IAE (clipped, plus the tracking-loss penalty), plus the chattering weight.
 """
 
@@ -97,7 +99,7 @@ class ExoFaultFamily(NamedTuple):
 
     onset: tuple = (1.5, 2.5)
     fault_gain: tuple = (1.0, 1.5)
-    sines_amplitude: tuple = (0.1, 0.1)
+    sines_amplitude: tuple = (0.01, 0.1)
     sines_terms: int = 3
     sines_omega: tuple = (0.5, 5.0)
     onset_grid: float = 0.01

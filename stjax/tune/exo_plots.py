@@ -58,7 +58,7 @@ def plot_exo_report(result, out, trajs):
         axs[j].set_ylabel(f"|e_{j + 1}| [rad]")
     axs[2].set_ylabel("tau_2 [N m]")
     axs[2].set_xlabel("t [s]")
-    axs[0].set_title(result["case2"]["setting"][:90] if result.get("case2") else "case 2", fontsize=7)
+    axs[0].set_title("the paper's case 2: actuator gain x1.5 on joint 2 from 5.9 s, no other disturbance", fontsize=8)
     axs[0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(out / "before_after.png", dpi=120)
