@@ -59,6 +59,7 @@ def build_parser() -> Parser:
 
 
 def main(argv=None) -> int:
+    as_program = argv is None  # the `stjax` script and `python -m stjax.cli`; in-process callers pass argv
     argv = sys.argv[1:] if argv is None else list(argv)
     _common.ARGV[:] = argv
     parser = build_parser()
@@ -85,6 +86,10 @@ def main(argv=None) -> int:
                             code=EXIT_USAGE)
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
+        if as_program:  # leave now: an interpreter teardown racing XLA's threads mid-compile can segfault (-11)
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(EXIT_INTERRUPTED)
         return EXIT_INTERRUPTED
 
 
