@@ -45,11 +45,15 @@ def test_tune_arm_st_schema_and_determinism(tmp_path):
 
 
 def test_unknown_target_and_keys(tmp_path, capsys):
-    """`stjax tune` refuses an unimplemented target and a misspelt config key in one line, exit 2, before running."""
+    """`stjax tune` refuses an unknown target, a config file that is missing and a misspelt config key in one line,
+    exit 2, before running."""
     from stjax.cli import main
 
-    assert main(["tune", "arm-pdplus", "--out", str(tmp_path / "o")]) == 2
-    assert "not implemented yet" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # argparse: not one of the choices
+        main(["tune", "arm-pd", "--out", str(tmp_path / "o")])
+    assert "invalid choice: 'arm-pd'" in capsys.readouterr().err
+    assert main(["tune", "arm-pdplus", "--out", str(tmp_path / "o"), "--config", str(tmp_path / "none.toml")]) == 2
+    assert "no such file" in capsys.readouterr().err
     bad = tmp_path / "bad.toml"
     bad.write_text("iteratoins = 3\n")
     assert main(["tune", "arm-st", "--out", str(tmp_path / "o"), "--config", str(bad)]) == 2

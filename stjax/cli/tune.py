@@ -5,14 +5,15 @@ family at the actuator limit, inside the Seeber-Horn region of the family's per-
 conditioned super-twisting law at a tighter limit, with the plain law tuned beside it; exo-istsmc: the
 exoskeleton's ISTSMC (surface poles, k1, k2, lam) on the paper's case 4 with its case-2 fault randomised. Writes
 DIR/tuned.json and figures; a checkpoint after every iteration lets a rerun with the same DIR resume
-(``--no-resume`` starts over). arm-pdplus is refused (not implemented yet). See docs/tuning.md.
+(``--no-resume`` starts over); arm-pdplus: the arm paper's PD+ per-joint (wn, zeta), kp = wn^2, kv = 2 zeta wn, on the
+random-phase family at the actuator limit, simulated in continuous time (DIR/tuned.json only). See docs/tuning.md.
 """
 
 from __future__ import annotations
 
 from ._common import CliError, check_output_folder
 
-HELP = "tune super-twisting gains: DIR/tuned.json (arm-st, arm-cst: random-phase family; exo-istsmc: case 4 + fault)"
+HELP = "tune super-twisting gains: DIR/tuned.json (arm-st, arm-cst: random-phase family; exo-istsmc: case 4 + fault; arm-pdplus: PD+ (wn, zeta))"
 
 
 def add_arguments(p):

@@ -8,7 +8,10 @@ Writes DIR/tuned.json, DIR/convergence.png, DIR/before_after.png, DIR/iae_distri
 same seed gives the same result.
 exo-istsmc: per-joint surface poles (Hurwitz by construction), k1, k2 and the exponent lam in (-1/2, 0) of the
 exoskeleton's ISTSMC controller, tuned on the paper's case 4 with its case-2 actuator fault randomised (fault gain,
-onset) plus small smooth torques (stjax.tune.exo). arm-pdplus is not implemented yet (a clear error).
+onset) plus small smooth torques (stjax.tune.exo).
+arm-pdplus: per-joint (wn, zeta) of the arm paper's PD+ (kp = wn^2, kv = 2 zeta wn, positive by construction), tuned
+on the random-phase family at the 2.5 N m limit in continuous time (RK4 at 0.25 ms; stjax.tune.pdplus); tuned.json
+only, no figures.
 """
 
 from __future__ import annotations
@@ -95,10 +98,44 @@ _EXO = {
     "case2_runs": True,  # the paper's case 2 itself for paper / default / tuned (and the before/after figure)
     "plots": True,
 }
+# arm-pdplus: continuous-time PD+ with RK4 at 0.25 ms (stjax.tune.pdplus) costs 4x the arm's 1 ms rollout, so the
+# defaults are small (a few minutes on 2 CPU cores; docs/tuning.md, "Arm PD+"); tuning/arm_pdplus.toml is larger.
+_PDPLUS = {
+    "seed": 0,
+    "heldout_seed": 1000,
+    "torque_limit": 2.5,  # [N m] the arm paper's actuator limit
+    "dt": 2.5e-4,  # RK4 step of the continuous PD+ loop [s]
+    "train_horizon_s": 1.5,
+    "transient_s": 0.75,  # lost tracking: |e| > bound on a joint after this time (training rollouts)
+    "train_batch": 4,
+    "iterations": 10,
+    "estimator": "zo",  # the only one implemented for PD+
+    "learning_rate": 0.25,  # Adam's step in the raw (logit) coordinates
+    "lr_final": 0.02,
+    "sigma": 0.1,
+    "n_pairs": 2,
+    "refresh": 5,
+    "cma_sigma0": 0.3,
+    "rs_radius": 1.5,  # random search box half-width in raw coordinates
+    "w_chattering": 0.02,
+    "w_saturation": 1.0,
+    "w_lost": 1.0,
+    "w_cvar": 0.5,
+    "cvar_alpha": 0.9,
+    "heldout_n": 16,
+    "heldout_horizon_s": 4.0,
+    "heldout_transient_s": 2.0,
+    "baselines": True,
+    "baseline_budget_factor": 1.0,
+    "hand_grid": True,
+    "hand_wn_scales": [1.0, 1.5],  # x the paper's wn
+    "hand_zetas": [0.4, 0.7],  # one damping ratio for every joint
+}
 DEFAULTS = {
     "arm-st": {**_COMMON, "torque_limit": 2.5, "kind": "st"},
     "arm-cst": {**_COMMON, "torque_limit": 1.8, "kind": "cst"},
     "exo-istsmc": _EXO,
+    "arm-pdplus": _PDPLUS,
 }
 
 
@@ -133,6 +170,8 @@ def cli_main(args) -> int:
     cfg = load_config(args.target, args.config)
     if args.target == "exo-istsmc":
         from .exo_run import run_exo as run
+    elif args.target == "arm-pdplus":
+        from .pdplus_run import run_pdplus as run
     else:
         from .run import run_arm as run
 

@@ -123,20 +123,23 @@ def exo_certificate(design, L) -> dict:
 
 
 def exo_heldout(plant, task, x0, family, designs: dict, *, n, key, horizon, dt, Ts, transient_s, weights,
-                out_dir=None, progress=None, alias=None) -> dict:
+                out_dir=None, progress=None, alias=None, controller_fn=None, sim_options=None) -> dict:
     """``{name: metrics}`` (:func:`stjax.design_metrics` plus the tuning objective on the held-out batch) of every
     design on the same ``n`` realisations of ``family`` (``stjax.monte_carlo``, realisation i from ``fold_in(key,
-    i)``), exact law. ``alias``: ``{name: other}`` for designs identical to another (reused, not rerun)."""
-    fn = exo_family_fn(family)
+    i)``), exact law. ``alias``: ``{name: other}`` for designs identical to another (reused, not rerun). Another
+    plant's designs (the arm's PD+, :mod:`stjax.tune.pdplus_run`): ``family`` a ``key -> disturbance`` function,
+    ``controller_fn(design)`` the controller, ``sim_options`` further ``monte_carlo`` keywords."""
+    fn = family if callable(family) else exo_family_fn(family)
+    ctrl = controller_fn or (lambda d: exo_controller(plant.params, d))
     out = {}
     for name, d in designs.items():
         if alias and name in alias and alias[name] in out:
             out[name] = dict(out[alias[name]])
             continue
         t0 = time.perf_counter()
-        mc = monte_carlo(plant, exo_controller(plant.params, d), task, fn, n, key, horizon=horizon, dt=dt, Ts=Ts,
-                         x0=x0, transient_s=transient_s, progress=False,
-                         out_dir=None if out_dir is None else f"{out_dir}/{name}")
+        mc = monte_carlo(plant, ctrl(d), task, fn, n, key, horizon=horizon, dt=dt, Ts=Ts, x0=x0,
+                         transient_s=transient_s, progress=False, out_dir=None if out_dir is None else
+                         f"{out_dir}/{name}", **(sim_options or {}))
         met = design_metrics(mc.metrics, mc.status)
         track, cost = realisation_terms(mc.metrics, np.asarray(mc.status), weights)
         met.update(wall_s=time.perf_counter() - t0, backend=mc.backend, rollouts=n,

@@ -1,0 +1,160 @@
+"""Tuning the arm paper's PD+ controller: the parameterisation, the continuous-time rollouts and the problem the
+tuning loop (:mod:`stjax.tune.engine`) runs.
+
+The controller (Ibarra et al. 2022, eq. 5; Paden & Panja 1988; :func:`stjax.arm_pd_plus`): ``tau = kp e + kv e' +
+M(q) q_ref'' + C(q, qd) qd_ref + G(q) + B qd_ref``, the paper's gains ``kp = wn^2``, ``kv = 2 zeta wn`` with
+``zeta = 0.7``, ``wn = [5.2, 4.8, 4.0, 3.5]``.
+
+Parameterisation (:func:`pdplus_from_raw`, :func:`pdplus_to_raw`): one raw vector of 8 reals ``[a (4), b (4)]``,
+every value of which is an admissible design, per joint:
+
+* ``wn = WN_RANGE[0] (WN_RANGE[1] / WN_RANGE[0])^sigmoid(a)``: log-space and bounded, ``wn`` in (0.5, 20) rad/s;
+* ``zeta = z_lo (z_hi / z_lo)^sigmoid(b)`` in ``(z_lo, z_hi)``, ``z_lo = 0.2``, ``z_hi = min(2, KV_MAX / (2 wn))``:
+  the damping is also capped so that ``kv = 2 zeta wn < KV_MAX`` (see below); ``wn < KV_MAX / (2 z_lo)`` keeps the
+  range non-empty;
+* ``kp = wn^2 > 0``, ``kv = 2 zeta wn > 0`` (positivity by construction).
+
+Why ``KV_MAX``: PD+ is simulated in continuous time (the controller evaluated at every RK4 stage) with explicit RK4
+at ``dt = 2.5e-4 s``, the setting of ``stjax demo``'s arm stage; sampled at 1 ms the paper's PD+ is unstable
+(:func:`stjax.sampled_pd_check`: ``kv Ts / m = 13.5`` on joint 1). The loop's fastest mode is ``kv / m`` (``m`` the
+smallest eigenvalue of ``M(q)``), and RK4 is stable for ``dt kv / m < 2.785``: ``KV_MAX = 0.8 x 2.785 m0 / dt``
+with ``m0`` at the task's start (what :meth:`stjax.control.arm.PDPlus.validate` checks), computed by
+:func:`kv_max`. A design the integrator cannot resolve is thus never proposed; a design that still diverges along
+the task ends with a non-finite status, which the objective counts as lost.
+
+The objective is the arm's (:mod:`stjax.tune.objective`) on the random-phase family
+(:func:`stjax.tune.family.random_phase_disturbance`) at the actuator limit: the log of 0.5 mean + 0.5 CVaR_0.9 of
+the per-realisation IAE (clipped, plus the tracking-loss penalty), plus the chattering and saturation weights.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._checks import RK4_REAL_STABILITY
+from ..control.arm import arm_pd_plus
+from ..montecarlo import simulate_batch
+from ..plants.manipulator import mass_matrix
+from .family import random_phase_disturbance
+from .objective import ObjectiveWeights, objective_from_metrics
+
+__all__ = ["WN_RANGE", "ZETA_RANGE", "PAPER_WN", "PAPER_ZETA", "DT_PD", "kv_max", "pdplus_from_raw",
+           "pdplus_to_raw", "pdplus_rollouts", "ArmPDPlusProblem"]
+
+WN_RANGE = (0.5, 20.0)  # [rad/s]
+ZETA_RANGE = (0.2, 2.0)  # [-]
+PAPER_WN = (5.2, 4.8, 4.0, 3.5)
+PAPER_ZETA = 0.7
+DT_PD = 2.5e-4  # [s] RK4 step of the continuous PD+ loop (stjax demo's arm stage)
+KV_SAFETY = 0.8
+
+
+@functools.lru_cache(maxsize=8)
+def kv_max(dt: float = DT_PD) -> float:
+    """``KV_MAX`` [N m s/rad] at the step ``dt`` (module docstring): ``0.8 x 2.785 m0 / dt``, ``m0`` the smallest
+    eigenvalue of the arm's ``M(q)`` at the paper task's start."""
+    from ..plants.arm import anthropomorphic_arm
+    from ..tasks import arm_paper_task, time_derivatives
+
+    arm = anthropomorphic_arm()
+    q0 = np.asarray(time_derivatives(arm_paper_task(arm), 0.0, 0)[0])
+    m0 = float(np.linalg.eigvalsh(np.asarray(mass_matrix(arm, q0)))[0])
+    return KV_SAFETY * RK4_REAL_STABILITY * m0 / float(dt)
+
+
+def _zeta_hi(wn, kvm):
+    return jnp.minimum(ZETA_RANGE[1], kvm / (2.0 * wn))
+
+
+def pdplus_from_raw(raw, kvm: float) -> dict:
+    """``{"wn", "zeta", "kp", "kv"}`` (each ``(4,)``) from the raw vector ``(8,)`` for the cap ``kvm`` on ``kv``
+    (:func:`kv_max`). Differentiable, jit/vmap-able."""
+    raw = jnp.asarray(raw)
+    lo, hi = WN_RANGE
+    wn = lo * (hi / lo) ** jax.nn.sigmoid(raw[:4])
+    zlo = ZETA_RANGE[0]
+    zeta = zlo * (_zeta_hi(wn, kvm) / zlo) ** jax.nn.sigmoid(raw[4:])
+    return {"wn": wn, "zeta": zeta, "kp": wn**2, "kv": 2.0 * zeta * wn}
+
+
+def pdplus_to_raw(wn, zeta, kvm: float):
+    """The raw vector ``(8,)`` of a design (inverse of :func:`pdplus_from_raw`): ``wn`` in ``WN_RANGE``, ``zeta``
+    in ``(0.2, min(2, kvm / (2 wn)))``, scalars or ``(4,)``. Raises ``ValueError`` naming the value where no raw
+    vector maps (NumPy, float64)."""
+    wn, zeta = (np.broadcast_to(np.asarray(v, np.float64), (4,)) for v in (wn, zeta))
+    lo, hi = WN_RANGE
+    if not np.all((wn > lo) & (wn < hi)):
+        raise ValueError(f"pdplus_to_raw: `wn` must lie in {WN_RANGE} rad/s, got {wn.tolist()}.")
+    zhi = np.minimum(ZETA_RANGE[1], kvm / (2.0 * wn))
+    if not np.all((zeta > ZETA_RANGE[0]) & (zeta < zhi)):
+        raise ValueError(f"pdplus_to_raw: `zeta` must lie in ({ZETA_RANGE[0]}, min({ZETA_RANGE[1]}, kv_max / "
+                         f"(2 wn))) = {[(ZETA_RANGE[0], float(z)) for z in zhi]}, got {zeta.tolist()} (kv_max = "
+                         f"{kvm:.4g} N m s/rad: the RK4-stable velocity gain).")
+    u = np.concatenate([np.log(wn / lo) / np.log(hi / lo), np.log(zeta / ZETA_RANGE[0]) / np.log(zhi / ZETA_RANGE[0])])
+    return jnp.asarray(np.log(u) - np.log1p(-u))
+
+
+def pdplus_rollouts(prob, designs: dict, keys, *, horizon=None):
+    """Metrics of every design on every realisation: ``designs`` a dict with ``kp``, ``kv`` of shape
+    ``(n_designs, 4)``, ``keys`` ``(n_real, 2)`` PRNG keys of the random-phase family; returns ``(metrics,
+    status)`` with a leading ``(n_designs, n_real)`` (common random numbers across designs). The general engine,
+    continuous-time PD+ with RK4 at ``prob.dt``."""
+    nd, nr = jnp.shape(designs["kp"])[0], keys.shape[0]
+    kp, kv = (jnp.repeat(jnp.asarray(designs[k]), nr, axis=0) for k in ("kp", "kv"))
+    dist = jax.vmap(lambda k: random_phase_disturbance(k, prob.plant.n_dof))(jnp.tile(keys, (nd, 1)))
+    ctrl = jax.vmap(lambda p, v: arm_pd_plus(prob.plant.arm, kp=p, kv=v))(kp, kv)
+    sol = simulate_batch(prob.plant, ctrl, prob.task, dist, in_axes=(None, 0, 0, None),
+                         horizon=prob.horizon if horizon is None else horizon, dt=prob.dt,
+                         controller_mode="continuous", integrator="rk4", transient_s=prob.transient_s,
+                         backend="generic")
+    shape = lambda x: x.reshape((nd, nr) + x.shape[1:])  # noqa: E731
+    return jax.tree_util.tree_map(shape, sol.metrics), shape(sol.status)
+
+
+class ArmPDPlusProblem(NamedTuple):
+    """The arm's PD+ tuning problem, run by :func:`stjax.tune.engine.tune_step` / ``train`` and the baselines
+    (zeroth-order estimator only). ``kvm`` is the cap on ``kv`` (:func:`kv_max` at ``dt``)."""
+
+    plant: object
+    task: object
+    kvm: float
+    horizon: float = 2.0
+    batch: int = 8
+    dt: float = DT_PD
+    transient_s: float = 1.0
+    weights: ObjectiveWeights = ObjectiveWeights()
+
+    def objective(self, raws, keys, aux=False):
+        """``(m,)`` objective values of the raw designs ``(m, 8)`` on the realisations ``keys``; with ``aux`` also
+        the batch means of :func:`stjax.tune.objective.objective_from_metrics` (one compiled function for both)."""
+        f, extra = _compiled(self)(raws, keys)
+        return (f, extra) if aux else f
+
+    def design(self, raw) -> dict:
+        return {k: np.asarray(v, np.float64) for k, v in pdplus_from_raw(raw, self.kvm).items()}
+
+    def design_log(self, raw) -> dict:
+        return {k: v.tolist() for k, v in self.design(raw).items() if k in ("wn", "zeta")}
+
+    def certified(self, raw) -> bool:
+        """``kp > 0``, ``kv > 0`` and ``kv < KV_MAX`` on every joint (true by construction; checked here)."""
+        d = self.design(raw)
+        return bool(np.all(d["kp"] > 0) and np.all(d["kv"] > 0) and np.all(d["kv"] < self.kvm))
+
+
+_COMPILED: dict = {}  # one executable per problem (plant and task by identity), the problem kept alive with it
+
+
+def _compiled(prob: ArmPDPlusProblem):
+    key = (id(prob.plant), id(prob.task)) + tuple(prob[2:])
+    if key not in _COMPILED:
+        fn = jax.jit(lambda raws, keys: objective_from_metrics(
+            *pdplus_rollouts(prob, jax.vmap(lambda r: pdplus_from_raw(r, prob.kvm))(raws), keys), prob.weights,
+            aux=True))
+        _COMPILED[key] = (prob, fn)
+    return _COMPILED[key][1]
