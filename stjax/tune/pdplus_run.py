@@ -118,15 +118,13 @@ def run_pdplus(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-
                             dt=dt, transient_s=float(cfg["transient_s"]), weights=w)
     key = jax.random.PRNGKey(int(cfg["seed"]))
     raw0 = pdplus_to_raw(PAPER_WN, PAPER_ZETA, kvm)
-    t_train = time.perf_counter()
+    t0 = time.perf_counter()
     state, hist = train(prob, raw0, tcfg, key, out / "checkpoint.npz", resume, progress, "tune arm-pdplus (zo)")
-    t_train = time.perf_counter() - t_train
-    budget = int(state.rollouts)
+    walls = {"train": time.perf_counter() - t0}
+    budget = int(state.rollouts)  # the baselines get this many times baseline_budget_factor
     budget_b = int(round(budget * float(cfg["baseline_budget_factor"])))
-    baselines = {}
-    if cfg["baselines"]:
-        baselines = run_baselines(prob, raw0, tcfg, budget=budget_b, cma_sigma0=cfg["cma_sigma0"],
-                                  rs_radius=cfg["rs_radius"], seed=cfg["seed"], key=key)
+    baselines = run_baselines(prob, raw0, tcfg, budget=budget_b, cma_sigma0=cfg["cma_sigma0"],
+                              rs_radius=cfg["rs_radius"], seed=cfg["seed"], key=key) if cfg["baselines"] else {}
     designs = {"tuned": prob.design(state.raw), "paper": prob.design(raw0), "initial": prob.design(raw0)}
     designs.update({k: prob.design(v[0]) for k, v in baselines.items()})
     alias = {"initial": "paper"}
@@ -173,7 +171,7 @@ def run_pdplus(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-
         "designs": {k: lst(v) for k, v in designs.items()},
         "torque_limit": lim,
         "rollouts_used": {"gradient": budget, "baseline_budget": budget_b,
-                          **{k: int(v[1][-1]["rollouts"]) for k, v in baselines.items() if v[1]},
+                          **{name: int(h[-1]["rollouts"]) if h else 0 for name, (_, h, _) in baselines.items()},
                           "baseline": int(baselines["cma_es"][1][-1]["rollouts"]) if baselines.get("cma_es", (0, []))[1]
                           else 0,
                           "rollout": f"one realisation x {cfg['train_horizon_s']} s, continuous-time PD+, RK4 at "
@@ -193,9 +191,9 @@ def run_pdplus(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-
         "heldout_full": held,
         "config": cfg,
         "history": {"pdplus": hist},
-        "baseline_history": {k: v[1] for k, v in baselines.items()},
-        "train_wall_s": t_train,
-        "baseline_wall_s": {k: v[2] for k, v in baselines.items()},
+        "baseline_history": {name: h for name, (_, h, _) in baselines.items()},
+        "train_wall_s": walls["train"],
+        "baseline_wall_s": {name: s for name, (_, _, s) in baselines.items()},
         "device": str(jax.devices()[0]),
         "x64": bool(jax.config.jax_enable_x64),
         "_resumed_wall_s": 0.0,
