@@ -72,6 +72,8 @@ def test_tune_arm_pdplus_cli(tmp_path):
     assert a["heldout"]["hand"][1].get("refused")  # 3 x the paper's wn at zeta 0.7: kv past the RK4 cap
     assert a["torque_limit"] == 2.5 and a["rollouts_used"]["gradient"] == 2 * 3 * 2
     assert a["rollouts_used"]["cma_es"] <= 12 and a["rollouts_used"]["random_search"] <= 12
+    b = _run(tmp_path, "b")  # same seed, fresh folder: same result
+    assert b["gains"] == a["gains"] and b["heldout"]["tuned"]["iae_mean"] == a["heldout"]["tuned"]["iae_mean"]
     c = _run(tmp_path, "a")  # resumes: nothing left to train, same gains, the held-out runs reloaded
     assert c["gains"] == a["gains"] and c["heldout"]["tuned"]["iae_mean"] == a["heldout"]["tuned"]["iae_mean"]
     del a["gains"]
