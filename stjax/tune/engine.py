@@ -355,3 +355,15 @@ def run_baselines(prob, raw0, cfg: TuneConfig, *, budget, cma_sigma0, rs_radius,
                                   refresh=cfg.refresh)
         out[f"cma_es_x{x:g}"] = (raw, hist, time.perf_counter() - t0)
     return out
+
+
+def config_baselines(prob, raw0, tcfg: TuneConfig, cfg: dict, key, budget: int):
+    """``(baselines, baseline_budget)``: :func:`run_baselines` with a run configuration's keys (``baselines``,
+    ``baseline_budget_factor`` x the tuner's ``budget`` rollouts, ``cma_sigma0``, ``rs_radius``, ``seed``,
+    ``extra_cma_factor``); ``({}, budget)`` if ``cfg["baselines"]`` is false."""
+    budget_b = int(round(budget * float(cfg["baseline_budget_factor"])))
+    if not cfg["baselines"]:
+        return {}, budget_b
+    return run_baselines(prob, raw0, tcfg, budget=budget_b, cma_sigma0=cfg["cma_sigma0"], rs_radius=cfg["rs_radius"],
+                         seed=cfg["seed"], key=key, extra_cma_factor=cfg.get("extra_cma_factor", 0.0),
+                         tuner_rollouts=budget), budget_b

@@ -28,11 +28,11 @@ import numpy as np
 
 from .. import ExoskeletonPlant, SineJointTask, levant_1998_gains, simulate, st_stability_report
 from ..montecarlo import monte_carlo
-from .engine import TuneConfig, run_baselines, train
+from .engine import TuneConfig, config_baselines, train
 from .exo import (ExoFaultFamily, ExoTuningProblem, exo_controller, exo_family_fn, exo_istsmc_from_raw,
                   exo_istsmc_to_raw)
 from .objective import ObjectiveWeights, design_objective, realisation_terms
-from .report import design_metrics
+from .report import design_metrics, print_heldout
 from .run import _lst, _short
 
 __all__ = ["run_exo", "exo_default_design", "exo_design", "exo_certificate", "exo_heldout", "check_exo_tuned_json"]
@@ -251,12 +251,7 @@ def run_exo(cfg: dict, out: Path, *, resume=True, progress=True, target="exo-ist
                         f"tune exo-istsmc ({tcfg.estimator})")
     t_train = time.perf_counter() - t_train
     budget = int(state.rollouts)
-    budget_b = int(round(budget * float(cfg["baseline_budget_factor"])))
-    baselines = {}
-    if cfg["baselines"]:
-        baselines = run_baselines(prob, raw0, tcfg, budget=budget_b, cma_sigma0=cfg["cma_sigma0"],
-                                  rs_radius=cfg["rs_radius"], seed=cfg["seed"], key=key,
-                                  extra_cma_factor=cfg["extra_cma_factor"], tuner_rollouts=budget)
+    baselines, budget_b = config_baselines(prob, raw0, tcfg, cfg, key, budget)
     d0 = default
     designs = {"tuned": _lst_np(exo_istsmc_from_raw(state.raw)),
                "paper": exo_design([-5.0, -5.0, -5.0], S.K1_PAPER, S.K2_PAPER, S.LAM_ISTSMC),
@@ -273,15 +268,10 @@ def run_exo(cfg: dict, out: Path, *, resume=True, progress=True, target="exo-ist
             alias[name] = "hurwitz_default"
     hkey = jax.random.PRNGKey(int(cfg["heldout_seed"]))
 
-    def show(name, met):
-        print(f"  held-out {name:18s} mean {met['iae_mean']:.4g} p95 {met['iae_p95']:.4g} lost "
-              f"{100 * met['lost_tracking_rate']:.2f}% chat {met['chattering_index']:.4g} "
-              f"peak {met['peak_torque']:.3g} ({met['wall_s']:.0f} s)", flush=True)
-
     t_ver = time.perf_counter()
     held = exo_heldout(plant, task, x0, held_fam, designs, n=int(cfg["heldout_n"]), key=hkey,
                        horizon=float(cfg["heldout_horizon_s"]), dt=float(cfg["dt"]), Ts=float(cfg["Ts"]),
-                       transient_s=float(cfg["transient_s"]), weights=w, alias=alias, progress=show,
+                       transient_s=float(cfg["transient_s"]), weights=w, alias=alias, progress=print_heldout,
                        out_dir=str(out / f"heldout_runs_{_digest(held_fam)}") if resume else None)
     t_ver = time.perf_counter() - t_ver
     certs = {k: exo_certificate(d, L) for k, d in designs.items()}

@@ -21,11 +21,12 @@ from ..plants.arm import anthropomorphic_arm
 from ..plants.base import ManipulatorPlant
 from ..plants.manipulator import mass_matrix
 from ..tasks import arm_paper_task, time_derivatives
-from .engine import TuneConfig, run_baselines, train
+from .engine import TuneConfig, config_baselines, train
 from .exo_run import exo_heldout
 from .family import RANDOM_PHASE_FAMILY
 from .objective import ObjectiveWeights
 from .pdplus import PAPER_WN, PAPER_ZETA, WN_RANGE, ZETA_RANGE, ArmPDPlusProblem, kv_max, pdplus_to_raw
+from .report import print_heldout
 from .run import _short
 from .verify import family_fn
 
@@ -122,9 +123,7 @@ def run_pdplus(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-
     state, hist = train(prob, raw0, tcfg, key, out / "checkpoint.npz", resume, progress, "tune arm-pdplus (zo)")
     walls = {"train": time.perf_counter() - t0}
     budget = int(state.rollouts)  # the baselines get this many times baseline_budget_factor
-    budget_b = int(round(budget * float(cfg["baseline_budget_factor"])))
-    baselines = run_baselines(prob, raw0, tcfg, budget=budget_b, cma_sigma0=cfg["cma_sigma0"],
-                              rs_radius=cfg["rs_radius"], seed=cfg["seed"], key=key) if cfg["baselines"] else {}
+    baselines, budget_b = config_baselines(prob, raw0, tcfg, cfg, key, budget)
     designs = {"tuned": prob.design(state.raw), "paper": prob.design(raw0), "initial": prob.design(raw0)}
     designs.update({k: prob.design(v[0]) for k, v in baselines.items()})
     alias = {"initial": "paper"}
@@ -135,16 +134,11 @@ def run_pdplus(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-
             if s == 1.0 and z == PAPER_ZETA:
                 alias[f"hand_s{s:g}_z{z:g}"] = "paper"
 
-    def show(name, met):
-        if progress:
-            print(f"  held-out {name:16s} mean {met['iae_mean']:.4g} p95 {met['iae_p95']:.4g} lost "
-                  f"{100 * met['lost_tracking_rate']:.2f}% chat {met['chattering_index']:.4g} ({met['wall_s']:.0f} s)")
-
     t_ver = time.perf_counter()
     held = exo_heldout(plant, task, None, family_fn(plant.n_dof), designs, n=int(cfg["heldout_n"]),
                        key=jax.random.PRNGKey(int(cfg["heldout_seed"])), horizon=float(cfg["heldout_horizon_s"]),
                        dt=dt, Ts=None, transient_s=float(cfg["heldout_transient_s"]), weights=w, alias=alias,
-                       progress=show, out_dir=str(out / "heldout_runs") if resume else None,
+                       progress=print_heldout if progress else None, out_dir=str(out / "heldout_runs") if resume else None,
                        controller_fn=lambda d: arm_pd_plus(arm, kp=d["kp"], kv=d["kv"]),
                        sim_options={"controller_mode": "continuous", "integrator": "rk4"})
     t_ver = time.perf_counter() - t_ver

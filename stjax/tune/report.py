@@ -59,6 +59,14 @@ def design_metrics(metrics: dict, status, *, threshold: float = LOST_TRACKING_BO
 _HELD_KEYS = ("iae_mean", "iae_p95", "peak_torque", "lost_tracking_rate", "chattering_index")
 
 
+def print_heldout(name: str, met: dict) -> None:
+    """One progress line per held-out design (``progress`` of the held-out runs of every tuning target)."""
+    peak = f" peak {met['peak_torque']:.3g}" if "peak_torque" in met else ""
+    print(f"  held-out {name:18s} mean {met['iae_mean']:.4g} p95 {met['iae_p95']:.4g} lost "
+          f"{100 * met['lost_tracking_rate']:.2f}% chat {met['chattering_index']:.4g}{peak} ({met['wall_s']:.0f} s)",
+          flush=True)
+
+
 def check_tuned_json(d: dict, target: str = "arm-st") -> None:
     """Raise ``ValueError`` naming the first field where ``d`` departs from the tuned.json schema of the tuning
     issue (gains, certificate, heldout with tuned/paper/baseline/hand, torque_limit, rollouts_used, wall_time_s,

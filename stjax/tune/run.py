@@ -4,7 +4,6 @@ rollouts, held-out verification and the report (tuned.json, figures)."""
 from __future__ import annotations
 
 import functools
-import json
 import time
 from pathlib import Path
 
@@ -17,10 +16,11 @@ from ..plants.base import ManipulatorPlant
 from ..plants.arm import anthropomorphic_arm
 from ..plants.manipulator import inverse_dynamics
 from ..tasks import arm_paper_task, time_derivatives
-from .engine import ArmTuningProblem, TuneConfig, run_baselines, train
+from .engine import ArmTuningProblem, TuneConfig, config_baselines, train
 from .family import RANDOM_PHASE_FAMILY, family_rate_bound
 from .objective import ObjectiveWeights
 from .params import arm_st_from_raw, arm_st_to_raw
+from .report import print_heldout
 from .verify import certificate, hand_grid, heldout, paper_design
 
 __all__ = ["run_arm", "task_torque_margin"]
@@ -65,7 +65,6 @@ def _short(m):
 
 
 def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st") -> dict:
-    t_start = time.perf_counter()
     lim = float(cfg["torque_limit"])
     arm, task, plant, fam, margin, need = _family(lim, int(cfg["L_samples"]))
     L = np.asarray(fam["worst"])
@@ -92,12 +91,7 @@ def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st"
                             batch=int(cfg["train_batch"]), dt=float(cfg["dt"]), weights=w,
                             backend=_train_backend(main_kind))
     budget = rollouts[main_kind]
-    budget_b = int(round(budget * float(cfg["baseline_budget_factor"])))
-    baselines = {}
-    if cfg["baselines"]:
-        baselines = run_baselines(prob, raw0, tcfg, budget=budget_b, cma_sigma0=cfg["cma_sigma0"],
-                                  rs_radius=cfg["rs_radius"], seed=cfg["seed"], key=key,
-                                  extra_cma_factor=cfg["extra_cma_factor"], tuner_rollouts=budget)
+    baselines, budget_b = config_baselines(prob, raw0, tcfg, cfg, key, budget)
     designs = {"tuned": arm_st_from_raw(trained[main_kind], jnp.asarray(L)), "paper": paper_design(),
                "initial": arm_st_from_raw(raw0, jnp.asarray(L))}
     kind_of = {"tuned": main_kind, "paper": main_kind, "initial": main_kind}
@@ -113,14 +107,9 @@ def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st"
         kind_of[f"hand_m{m:g}_s{s:g}"] = main_kind
     hkey = jax.random.PRNGKey(int(cfg["heldout_seed"]))
 
-    def show(name, met):
-        print(f"  held-out {name:18s} mean {met['iae_mean']:.4g} p95 {met['iae_p95']:.4g} lost "
-              f"{100 * met['lost_tracking_rate']:.2f}% chat {met['chattering_index']:.4g} "
-              f"peak {met['peak_torque']:.3g} ({met['wall_s']:.0f} s)", flush=True)
-
     t_ver = time.perf_counter()
     held = heldout(plant, task, {k: _lst(v) for k, v in designs.items()}, n=int(cfg["heldout_n"]), key=hkey,
-                   horizon=float(cfg["heldout_horizon_s"]), dt=float(cfg["dt"]), kind=kind_of, progress=show,
+                   horizon=float(cfg["heldout_horizon_s"]), dt=float(cfg["dt"]), kind=kind_of, progress=print_heldout,
                    out_dir=str(out / "heldout_runs") if resume else None, weights=w)
     t_ver = time.perf_counter() - t_ver
     iae_arrays = {k: v.pop("_iae") for k, v in held.items()}

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import time
 
-import jax
 import numpy as np
 
 from ..montecarlo import monte_carlo
