@@ -38,7 +38,7 @@ from .objective import ObjectiveWeights, arm_rollouts, objective_from_metrics, r
 from .params import arm_st_from_raw
 
 __all__ = ["ArmTuningProblem", "TuneConfig", "TuneState", "tune_init", "tune_step", "train", "save_checkpoint",
-           "load_checkpoint", "cma_es_search", "random_search", "run_baselines"]
+           "load_checkpoint", "cma_es_search", "random_search", "run_baselines", "config_baselines"]
 
 
 class TuneConfig(NamedTuple):
@@ -360,7 +360,7 @@ def run_baselines(prob, raw0, cfg: TuneConfig, *, budget, cma_sigma0, rs_radius,
 def config_baselines(prob, raw0, tcfg: TuneConfig, cfg: dict, key, budget: int):
     """``(baselines, baseline_budget)``: :func:`run_baselines` with a run configuration's keys (``baselines``,
     ``baseline_budget_factor`` x the tuner's ``budget`` rollouts, ``cma_sigma0``, ``rs_radius``, ``seed``,
-    ``extra_cma_factor``); ``({}, budget)`` if ``cfg["baselines"]`` is false."""
+    ``extra_cma_factor``); ``{}`` for the baselines if ``cfg["baselines"]`` is false."""
     budget_b = int(round(budget * float(cfg["baseline_budget_factor"])))
     if not cfg["baselines"]:
         return {}, budget_b

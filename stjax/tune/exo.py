@@ -39,8 +39,7 @@ import numpy as np
 from .._checks import hurwitz_check
 from ..control.exo_surface import exo_super_twisting, hurwitz_coefficients_from_raw
 from ..disturbances import ActuatorGainFault, CombinedExoDisturbance, SumOfSinesExoDisturbance
-from ..montecarlo import simulate_batch
-from .objective import ObjectiveWeights, objective_from_metrics
+from .objective import ObjectiveWeights, compiled_objective, crn_rollouts
 from .params import REGION_FLOOR, _exp, exponent_in_range, softplus_inv
 
 __all__ = ["POLE_FLOOR", "N_RAW", "exo_istsmc_from_raw", "exo_istsmc_to_raw", "ExoFaultFamily",
@@ -158,11 +157,11 @@ class ExoTuningProblem(NamedTuple):
 
     def objective(self, raws, keys, aux=False):
         """``(m,)`` objective values of the raw designs ``(m, 12)`` on the realisations ``keys`` (exact law), with
-        ``aux`` also the batch means of :func:`stjax.tune.objective.objective_from_metrics`. One compiled function
-        per problem serves both (the means cost nothing beside the rollouts; a second executable would cost a
-        compile)."""
-        f, extra = _jitted(self)(raws, keys)
-        return (f, extra) if aux else f
+        ``aux`` also the batch means (:func:`stjax.tune.objective.compiled_objective`)."""
+        key = ("exo-istsmc", id(self.plant), id(self.task), tuple(np.asarray(self.x0, np.float64).tolist()),
+               self.family, float(self.horizon), int(self.batch), float(self.dt), float(self.Ts),
+               float(self.transient_s), tuple(self.weights))
+        return compiled_objective(self, key, _raw_rollouts, raws, keys, aux)
 
     def design_log(self, raw) -> dict:
         d = exo_istsmc_from_raw(raw)
@@ -184,31 +183,11 @@ def exo_rollouts(prob: ExoTuningProblem, designs: dict, keys, *, horizon=None):
     :func:`exo_istsmc_from_raw` vmapped), ``keys`` ``(n_real, 2)`` PRNG keys of ``prob.family``; returns
     ``(metrics, status)`` with a leading ``(n_designs, n_real)`` (common random numbers across designs). The general
     engine, RK4 at ``prob.dt``, the controller sampled with zero-order hold at ``prob.Ts``."""
-    nd = jnp.shape(designs["k1"])[0]
-    nr = keys.shape[0]
-    flat = {k: jnp.repeat(jnp.asarray(designs[k]), nr, axis=0) for k in ("c", "k1", "k2", "lam")}
-    dist = jax.vmap(exo_family_fn(prob.family))(jnp.tile(keys, (nd, 1)))
-    ctrl = jax.vmap(lambda d: exo_controller(prob.plant.params, d))(flat)
-    sol = simulate_batch(prob.plant, ctrl, prob.task, dist, x0=prob.x0, in_axes=(None, 0, 0, None),
-                         horizon=prob.horizon if horizon is None else horizon, dt=prob.dt, Ts=prob.Ts,
-                         transient_s=prob.transient_s, backend="generic")
-    shape = lambda x: x.reshape((nd, nr) + x.shape[1:])  # noqa: E731
-    return jax.tree_util.tree_map(shape, sol.metrics), shape(sol.status)
+    designs = {k: designs[k] for k in ("c", "k1", "k2", "lam")}
+    return crn_rollouts(prob.plant, prob.task, designs, keys, lambda d: exo_controller(prob.plant.params, d),
+                        exo_family_fn(prob.family), x0=prob.x0, horizon=prob.horizon if horizon is None else horizon,
+                        dt=prob.dt, Ts=prob.Ts, transient_s=prob.transient_s, backend="generic")
 
 
-# Compiled objectives, keyed by the problem's fields (plant and task by identity: a run keeps one of each), so that
-# the tuner and both baselines share one executable per shape; the problem is kept alive with its function.
-_JITTED: dict = {}
-
-
-def _jitted(prob: ExoTuningProblem):
-    key = (id(prob.plant), id(prob.task), tuple(np.asarray(prob.x0, np.float64).tolist()), prob.family,
-           float(prob.horizon), int(prob.batch), float(prob.dt), float(prob.Ts), float(prob.transient_s),
-           tuple(prob.weights))
-    if key not in _JITTED:
-        def f(raws, keys):
-            m, s = exo_rollouts(prob, jax.vmap(exo_istsmc_from_raw)(raws), keys)
-            return objective_from_metrics(m, s, prob.weights, aux=True)
-
-        _JITTED[key] = (prob, jax.jit(f))
-    return _JITTED[key][1]
+def _raw_rollouts(prob, raws, keys):
+    return exo_rollouts(prob, jax.vmap(exo_istsmc_from_raw)(raws), keys)

@@ -37,7 +37,7 @@ from ..montecarlo import simulate_batch
 from .family import random_phase_disturbance
 
 __all__ = ["ObjectiveWeights", "arm_rollouts", "realisation_terms", "design_objective", "objective_from_metrics",
-           "tail_weights", "aggregate", "lost_mask", "LOST_THRESHOLD"]
+           "crn_rollouts", "compiled_objective", "tail_weights", "aggregate", "lost_mask", "LOST_THRESHOLD"]
 
 LOST_THRESHOLD = LOST_TRACKING_BOUND  # [rad] max |e| after the transient on any joint
 
@@ -67,15 +67,43 @@ def arm_rollouts(plant, task, designs, keys, *, kind="st", horizon, dt=1e-3, tra
     ``(n_real, 2)`` PRNG keys of the random-phase family; returns ``(metrics, status)`` with a leading
     ``(n_designs, n_real)``. ``transient_s`` defaults to ``min(5, horizon / 2)``."""
     transient_s = min(5.0, horizon / 2) if transient_s is None else transient_s
-    nd = jnp.shape(designs["k1"])[0]
+    return crn_rollouts(plant, task, designs, keys,
+                        lambda d: _controller(plant.arm, d, kind, plant.tau_max, smooth_width),
+                        lambda k: random_phase_disturbance(k, plant.n_dof), horizon=horizon, dt=dt,
+                        transient_s=transient_s, backend=backend if kind == "st" else "generic")
+
+
+def crn_rollouts(plant, task, designs: dict, keys, controller, disturbance, **sim):
+    """Every design on every realisation (common random numbers across designs): ``designs`` a dict of
+    ``(n_designs, ...)`` arrays, ``controller(design) -> controller`` of one design's dict, ``disturbance(key)`` of
+    one of the ``(n_real, 2)`` PRNG ``keys``; ``sim`` are :func:`stjax.simulate_batch`'s keywords. Returns
+    ``(metrics, status)`` with a leading ``(n_designs, n_real)``."""
+    nd = jnp.shape(jax.tree_util.tree_leaves(designs)[0])[0]
     nr = keys.shape[0]
     flat = {k: jnp.repeat(jnp.asarray(v), nr, axis=0) for k, v in designs.items()}
-    dist = jax.vmap(lambda k: random_phase_disturbance(k, plant.n_dof))(jnp.tile(keys, (nd, 1)))
-    ctrl = jax.vmap(lambda d: _controller(plant.arm, d, kind, plant.tau_max, smooth_width))(flat)
-    sol = simulate_batch(plant, ctrl, task, dist, in_axes=(None, 0, 0, None), horizon=horizon, dt=dt,
-                         transient_s=transient_s, backend=backend if kind == "st" else "generic")
+    dist = jax.vmap(disturbance)(jnp.tile(keys, (nd, 1)))
+    ctrl = jax.vmap(controller)(flat)
+    sol = simulate_batch(plant, ctrl, task, dist, in_axes=(None, 0, 0, None), **sim)
     shape = lambda x: x.reshape((nd, nr) + x.shape[1:])  # noqa: E731
     return jax.tree_util.tree_map(shape, sol.metrics), shape(sol.status)
+
+
+# Compiled objectives of the problems whose weights are closed over (exo-istsmc, arm-pdplus), keyed by the
+# problem's fields (plant and task by identity: a run keeps one of each), so that the tuner and both baselines
+# share one executable per shape; the problem is kept alive with its function (the key holds ids).
+_COMPILED: dict = {}
+
+
+def compiled_objective(prob, key, rollouts, raws, keys, aux=False):
+    """``(m,)`` objective values (:func:`objective_from_metrics`) of the raw designs ``raws`` on the realisations
+    ``keys``, with ``aux`` also the batch means; ``rollouts(prob, raws, keys) -> (metrics, status)``. One compiled
+    function per ``key`` serves both (the means cost nothing beside the rollouts; a second executable would cost
+    a compile)."""
+    if key not in _COMPILED:
+        fn = jax.jit(lambda r, k: objective_from_metrics(*rollouts(prob, r, k), prob.weights, aux=True))
+        _COMPILED[key] = (prob, fn)
+    f, extra = _COMPILED[key][1](raws, keys)
+    return (f, extra) if aux else f
 
 
 def lost_mask(metrics, status):

@@ -38,10 +38,9 @@ import numpy as np
 
 from .._checks import RK4_REAL_STABILITY
 from ..control.arm import arm_pd_plus
-from ..montecarlo import simulate_batch
 from ..plants.manipulator import mass_matrix
 from .family import random_phase_disturbance
-from .objective import ObjectiveWeights, objective_from_metrics
+from .objective import ObjectiveWeights, compiled_objective, crn_rollouts
 
 __all__ = ["WN_RANGE", "ZETA_RANGE", "PAPER_WN", "PAPER_ZETA", "DT_PD", "kv_max", "pdplus_from_raw",
            "pdplus_to_raw", "pdplus_rollouts", "ArmPDPlusProblem"]
@@ -104,16 +103,12 @@ def pdplus_rollouts(prob, designs: dict, keys, *, horizon=None):
     ``(n_designs, 4)``, ``keys`` ``(n_real, 2)`` PRNG keys of the random-phase family; returns ``(metrics,
     status)`` with a leading ``(n_designs, n_real)`` (common random numbers across designs). The general engine,
     continuous-time PD+ with RK4 at ``prob.dt``."""
-    nd, nr = jnp.shape(designs["kp"])[0], keys.shape[0]
-    kp, kv = (jnp.repeat(jnp.asarray(designs[k]), nr, axis=0) for k in ("kp", "kv"))
-    dist = jax.vmap(lambda k: random_phase_disturbance(k, prob.plant.n_dof))(jnp.tile(keys, (nd, 1)))
-    ctrl = jax.vmap(lambda p, v: arm_pd_plus(prob.plant.arm, kp=p, kv=v))(kp, kv)
-    sol = simulate_batch(prob.plant, ctrl, prob.task, dist, in_axes=(None, 0, 0, None),
-                         horizon=prob.horizon if horizon is None else horizon, dt=prob.dt,
-                         controller_mode="continuous", integrator="rk4", transient_s=prob.transient_s,
-                         backend="generic")
-    shape = lambda x: x.reshape((nd, nr) + x.shape[1:])  # noqa: E731
-    return jax.tree_util.tree_map(shape, sol.metrics), shape(sol.status)
+    return crn_rollouts(prob.plant, prob.task, {k: designs[k] for k in ("kp", "kv")}, keys,
+                        lambda d: arm_pd_plus(prob.plant.arm, kp=d["kp"], kv=d["kv"]),
+                        lambda k: random_phase_disturbance(k, prob.plant.n_dof),
+                        horizon=prob.horizon if horizon is None else horizon, dt=prob.dt,
+                        controller_mode="continuous", integrator="rk4", transient_s=prob.transient_s,
+                        backend="generic")
 
 
 class ArmPDPlusProblem(NamedTuple):
@@ -132,8 +127,8 @@ class ArmPDPlusProblem(NamedTuple):
     def objective(self, raws, keys, aux=False):
         """``(m,)`` objective values of the raw designs ``(m, 8)`` on the realisations ``keys``; with ``aux`` also
         the batch means of :func:`stjax.tune.objective.objective_from_metrics` (one compiled function for both)."""
-        f, extra = _compiled(self)(raws, keys)
-        return (f, extra) if aux else f
+        key = ("arm-pdplus", id(self.plant), id(self.task)) + tuple(self[2:])
+        return compiled_objective(self, key, _raw_rollouts, raws, keys, aux)
 
     def design(self, raw) -> dict:
         return {k: np.asarray(v, np.float64) for k, v in pdplus_from_raw(raw, self.kvm).items()}
@@ -147,14 +142,5 @@ class ArmPDPlusProblem(NamedTuple):
         return bool(np.all(d["kp"] > 0) and np.all(d["kv"] > 0) and np.all(d["kv"] < self.kvm))
 
 
-_COMPILED: dict = {}  # one executable per problem (plant and task by identity), the problem kept alive with it
-
-
-def _compiled(prob: ArmPDPlusProblem):
-    key = (id(prob.plant), id(prob.task)) + tuple(prob[2:])
-    if key not in _COMPILED:
-        fn = jax.jit(lambda raws, keys: objective_from_metrics(
-            *pdplus_rollouts(prob, jax.vmap(lambda r: pdplus_from_raw(r, prob.kvm))(raws), keys), prob.weights,
-            aux=True))
-        _COMPILED[key] = (prob, fn)
-    return _COMPILED[key][1]
+def _raw_rollouts(prob, raws, keys):
+    return pdplus_rollouts(prob, jax.vmap(lambda r: pdplus_from_raw(r, prob.kvm))(raws), keys)
