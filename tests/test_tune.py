@@ -122,6 +122,26 @@ def test_conditioned_st_integrator_follows_admissible_control(arm):
     assert np.all(np.asarray(lo) < np.asarray(hi))
 
 
+def test_conditioned_st_fast_path_agrees_with_general_engine(arm):
+    """The conditioned law on the CPU fast path (batch-minor, Cholesky) against vmap(simulate) (LU solve) at a
+    limit where the conditioning acts: same states to rounding, and not the plain law's."""
+    from stjax.tune.family import random_phase_disturbance
+
+    lim = 1.2
+    task = stjax.arm_paper_task(arm)
+    plant = stjax.ManipulatorPlant(arm, tau_max=np.full(4, lim))
+    dist = jax.vmap(lambda k: random_phase_disturbance(k, 4))(jax.random.split(jax.random.PRNGKey(3), 4))
+    _, cond = _st_pair(arm, lim)
+    run = lambda c, be: stjax.simulate_batch(plant, c, task, dist, horizon=0.4, dt=1e-3, backend=be,  # noqa: E731
+                                             transient_s=0.2)
+    gen, fast, plain = run(cond, "generic"), run(cond, "fast"), run(stjax.arm_super_twisting(arm), "fast")
+    assert np.asarray(gen.metrics["saturation_fraction"]).max() > 0.01  # the limit is active
+    np.testing.assert_allclose(fast.final_state, gen.final_state, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(fast.final_cstate, gen.final_cstate, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(fast.metrics["iae_integral"], gen.metrics["iae_integral"], rtol=1e-9, atol=1e-12)
+    assert np.abs(np.asarray(plain.final_cstate - fast.final_cstate)).max() > 1.0  # conditioning changed z
+
+
 def test_pathwise_gradient_matches_central_differences(arm):
     """The forward-mode pathwise gradient of the tuning objective (smoothed law, robust row aggregation) against
     central finite differences of the same objective on the same realisations, at a short horizon where no

@@ -11,8 +11,9 @@ exact zeros and ones are folded at trace time (:func:`stjax.engines.fold_spec`).
 The loop is the same mathematics as the general engine's (the same surface, super-twisting powers, equivalent
 control, saturation, zero-order hold, RK4 tableau, metrics and failure step, each called from one place), in a
 different order of operations: it agrees with ``jax.vmap(simulate)`` to rounding (tests/test_engines.py). Supported:
-:class:`~stjax.ManipulatorPlant`, an :class:`~stjax.ArmSlidingSurface` with a :class:`~stjax.SuperTwisting` law,
-any disturbance pytree, RK4 or Euler, no measurement noise, no trajectory recording. Measurements:
+:class:`~stjax.ManipulatorPlant`, an :class:`~stjax.ArmSlidingSurface` with a :class:`~stjax.SuperTwisting` law
+or the conditioned super-twisting controller (:class:`~stjax.control.conditioned.ConditionedArmST`), any
+disturbance pytree, RK4 or Euler, no measurement noise, no trajectory recording. Measurements:
 docs/performance.md.
 """
 
@@ -26,9 +27,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._math import st_powers, super_twisting
+from .._math import sign, smooth_sign, st_powers, super_twisting
 from ..control.arm import ArmSlidingSurface, arm_acceleration, arm_sigma
 from ..control.base import SlidingModeController
+from ..control.conditioned import ConditionedArmST
 from ..control.reaching import SuperTwisting
 from ..disturbances import CosineStateDisturbance
 from ..integrators import RK4_TABLEAU
@@ -39,7 +41,7 @@ from ..simulate import STATUS_OK, Solution
 from ..tasks import time_derivatives
 from ._fold import _cast, _fold_arm, _per_joint, _to_minor, fold_spec
 from ._options import Exponent, FastOptions, Problem, exponent_form
-from ._rigid_body import _dot, _forward_dynamics, _kinematics, _materialize, _rnea
+from ._rigid_body import _cholesky_solve, _dot, _forward_dynamics, _kinematics, _mass_matrix, _materialize, _rnea
 from ._scalar import _sincos, _sub, _vsub
 
 __all__ = ["supported", "run", "arm_st_supported"]
@@ -50,15 +52,18 @@ _INTEGRATORS = ("rk4", "euler")
 
 
 def arm_st_supported(plant, controller, cfg) -> tuple[bool, str]:
-    """Whether the loop is the arm's sampled super-twisting loop that the batch engines compute."""
+    """Whether the loop is the arm's sampled super-twisting loop (plain or conditioned) that the fast path
+    computes."""
     if type(plant) is not ManipulatorPlant:
         return False, f"plant is {type(plant).__name__}, not ManipulatorPlant"
-    if not isinstance(controller, SlidingModeController):
-        return False, f"controller is {type(controller).__name__}, not a SlidingModeController"
+    if type(controller) is not ConditionedArmST:
+        if not isinstance(controller, SlidingModeController):
+            return False, (f"controller is {type(controller).__name__}, not a SlidingModeController or "
+                           "ConditionedArmST")
+        if type(controller.reaching_law) is not SuperTwisting:
+            return False, f"reaching law is {type(controller.reaching_law).__name__}, not SuperTwisting"
     if type(controller.surface) is not ArmSlidingSurface:
         return False, f"surface is {type(controller.surface).__name__}, not ArmSlidingSurface"
-    if type(controller.reaching_law) is not SuperTwisting:
-        return False, f"reaching law is {type(controller.reaching_law).__name__}, not SuperTwisting"
     if cfg.continuous:
         return False, "controller_mode is not 'sampled'"
     if cfg.integrator not in _INTEGRATORS:
@@ -107,9 +112,15 @@ def run(problem: Problem, options: FastOptions = FastOptions()) -> Solution:
     batch_checks("fast path", problem)
     if options.sincos not in ("poly", "lib"):
         raise ValueError(f"fast path: `sincos` must be 'poly' or 'lib', got {options.sincos!r}.")
-    exponent = options.exponent or exponent_form(problem.controller.reaching_law)
-    if exponent is Exponent.CLASSIC:
-        exponent_form(problem.controller.reaching_law, classic=True)  # refuses a concrete lam other than -1/2
+    if type(problem.controller) is ConditionedArmST:
+        if options.exponent not in (None, Exponent.CLASSIC):
+            raise ValueError("fast path: the conditioned super-twisting law has the exponent -1/2; pass "
+                             "exponent=None or Exponent.CLASSIC.")
+        exponent = Exponent.CLASSIC
+    else:
+        exponent = options.exponent or exponent_form(problem.controller.reaching_law)
+        if exponent is Exponent.CLASSIC:
+            exponent_form(problem.controller.reaching_law, classic=True)  # refuses a concrete lam other than -1/2
     resolved = dataclasses.replace(options, exponent=exponent, fold=resolve_fold(
         options.fold, problem.plant, problem.controller, problem.in_axes))
     return _core_jit(problem, resolved)
@@ -188,14 +199,19 @@ def _core(problem: Problem, opts: FastOptions):
     fold = opts.fold
     arm = _fold_arm(_cast(_to_minor(plant.arm, pax == 0), dtype), fold[0], pax == 0)
     tau_max = _cast(_to_minor(plant.tau_max, pax == 0), dtype)
-    surface, law = controller.surface, controller.reaching_law
+    surface = controller.surface
+    conditioned = type(controller) is ConditionedArmST
+    # The conditioned controller holds its gains itself (exponent -1/2); the plain one in its reaching law.
+    law = controller if conditioned else controller.reaching_law
     nom = _fold_arm(_cast(_to_minor(surface.nominal, cax == 0), dtype), fold[1], cax == 0)
     n = int(np.shape(plant.arm.d)[-1])  # also for a batched plant, whose d is (batch, n_dof)
     cb = cax == 0
-    slope, k1, k2, lam = ([_per_joint(_cast(_to_minor(p, cb), dtype), i, cb) for i in range(n)]
-                          for p in (surface.slope, law.k1, law.k2, law.lam))
-    width = None if law.smooth_width is None else [
-        _per_joint(_cast(_to_minor(law.smooth_width, cb), dtype), i, cb) for i in range(n)]
+    joints = lambda p: [_per_joint(_cast(_to_minor(p, cb), dtype), i, cb) for i in range(n)]  # noqa: E731
+    slope, k1, k2 = (joints(p) for p in (surface.slope, law.k1, law.k2))
+    lam = [-0.5] * n if conditioned else joints(law.lam)
+    width = None if law.smooth_width is None else joints(law.smooth_width)
+    # The limit the conditioned integrator assumes (the controller's; it should be the plant's).
+    cond_lim = joints(controller.tau_max) if conditioned else None
     dist = _cast(_to_minor(problem.disturbance, dax == 0), dtype)
     h = cfg.dt * cfg.n_sub
     sincos = opts.sincos
@@ -254,6 +270,9 @@ def _core(problem: Problem, opts: FastOptions):
         v = [arm_acceleration(ref_k[2, i], ed[i], u[i], slope[i]) for i in range(n)]
         tau_cmd = _materialize(_rnea(nom, kin_nom, qd, v), one)
         tau = [jnp.clip(tau_cmd[i], -tau_lim[i], tau_lim[i]) for i in range(n)]
+        if conditioned:
+            zdot = _conditioned_zdot(nom, kin_nom, q, qd, ref_k, ed, sigma, zl, tau_cmd, k2, slope, width,
+                                     cond_lim, one, B)
 
         def sub(i, xl_):
             return integrate(xl_, t + i * cfg.dt, tau, one)
@@ -302,6 +321,23 @@ def _core(problem: Problem, opts: FastOptions):
     metrics = metrics_finalize(m, h, cfg, True)
     metrics = jax.tree_util.tree_map(lambda a: jnp.moveaxis(a, -1, 0), metrics)
     return Solution(metrics, status, fail_time, jnp.moveaxis(x, -1, 0), jnp.moveaxis(zs, -1, 0), None)
+
+
+def _conditioned_zdot(nom, kin_nom, q, qd, ref_k, ed, sigma, zl, tau_cmd, k2, slope, width, tau_lim, one, B):
+    """The conditioned integrator's ``dz/dt`` per joint (:class:`~stjax.control.conditioned.ConditionedArmST`):
+    ``-k2 sign(sigma)`` where no joint's command exceeds the limit, else ``-k2 sign(z - u_r)`` with
+    ``u_r = a - M^-1 (sat(tau) - h)`` the control the saturated torque realises on the nominal model (``a`` the
+    acceleration at ``u = 0``; one Cholesky solve on the nominal ``M(q)`` of the kinematics already computed)."""
+    n = len(q)
+    sgn_i = (lambda x, i: sign(x)) if width is None else (lambda x, i: smooth_sign(x, width[i]))
+    tau_sat = [jnp.clip(tau_cmd[i], -tau_lim[i], tau_lim[i]) for i in range(n)]
+    saturated = jnp.any(jnp.stack([jnp.broadcast_to(jnp.abs(tau_cmd[i]) > tau_lim[i], (B,)) for i in range(n)]),
+                        axis=0)
+    bias = _rnea(nom, kin_nom, qd, None)
+    M, bias = _materialize((_mass_matrix(nom, kin_nom), bias), one)
+    qdd_r = _materialize(_cholesky_solve(M, [_sub(t, b) for t, b in zip(tau_sat, bias)]), one)
+    u_r = [arm_acceleration(ref_k[2, i], ed[i], 0.0, slope[i]) - qdd_r[i] for i in range(n)]
+    return [-k2[i] * jnp.where(saturated, sgn_i(zl[i] - u_r[i], i), sgn_i(sigma[i], i)) for i in range(n)]
 
 
 _core_jit = eqx.filter_jit(_core)

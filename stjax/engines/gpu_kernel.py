@@ -25,6 +25,7 @@ import numpy as np
 
 from .._math import st_powers, super_twisting
 from ..control.arm import arm_acceleration, arm_sigma
+from ..control.base import SlidingModeController
 from ..disturbances import CosineStateDisturbance
 from ..integrators import RK4_TABLEAU
 from ..metrics import SHARED_FIELDS, MetricsState, failure_step, finalize_status, freeze, initial_value
@@ -51,6 +52,8 @@ def supported(problem: Problem) -> tuple[bool, str]:
     ok, why = cpu_fast.supported(problem)
     if not ok:
         return ok, why
+    if not isinstance(problem.controller, SlidingModeController):
+        return False, "the conditioned super-twisting law is not in the kernel (the CPU fast path has it)"
     if problem.in_axes[0] is not None:
         return False, "the plant is batched (the kernel takes one plant for the whole batch)"
     d = problem.disturbance

@@ -1,8 +1,8 @@
 """Batched rollouts of arm designs on the random-phase family, and the tuning objective over a batch.
 
 A *design* is a dict ``{"k1", "k2", "surface_slope"}`` of per-joint arrays. :func:`arm_rollouts` simulates
-``n_designs x n_realisations`` closed loops in one :func:`stjax.simulate_batch` call (the fast engine for the
-plain super-twisting law; the general engine for the conditioned law), sharing the realisations across designs
+``n_designs x n_realisations`` closed loops in one :func:`stjax.simulate_batch` call (the CPU fast path for the
+plain and the conditioned super-twisting law; the GPU kernel for the plain law only), sharing the realisations across designs
 (common random numbers, which the antithetic estimator and the derivative-free baselines need).
 
 Per realisation (:func:`realisation_terms`, all totals over joints): the tracking term
@@ -70,7 +70,8 @@ def arm_rollouts(plant, task, designs, keys, *, kind="st", horizon, dt=1e-3, tra
     return crn_rollouts(plant, task, designs, keys,
                         lambda d: _controller(plant.arm, d, kind, plant.tau_max, smooth_width),
                         lambda k: random_phase_disturbance(k, plant.n_dof), horizon=horizon, dt=dt,
-                        transient_s=transient_s, backend=backend if kind == "st" else "generic")
+                        transient_s=transient_s,
+                        backend=backend if kind == "st" or backend != "pallas" else "auto")
 
 
 def crn_rollouts(plant, task, designs: dict, keys, controller, disturbance, **sim):
