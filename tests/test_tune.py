@@ -33,18 +33,25 @@ def test_raw_round_trip_and_rejection():
         seeber_region_inv(63.0, 1980.0, 3819.3)  # the paper's k2 is below joint 3's family L
 
 
-def test_zeroth_order_unbiased_on_quadratic():
+@pytest.mark.parametrize("kind", ["gaussian", "orthogonal"])
+def test_zeroth_order_unbiased_on_quadratic(kind):
     A = jnp.array([[3.0, 0.5, 0.0], [0.5, 1.0, -0.2], [0.0, -0.2, 2.0]])
     b = jnp.array([1.0, -2.0, 0.5])
     f = lambda th: 0.5 * jnp.einsum("mi,ij,mj->m", th, A, th) + th @ b  # noqa: E731
     theta = jnp.array([0.3, -0.7, 1.1])
-    gs = jax.vmap(lambda k: zeroth_order_grad(f, theta, k, sigma=0.5, n_pairs=4)[0])(
-        jax.random.split(jax.random.PRNGKey(1), 20000))
+    keys = jax.random.split(jax.random.PRNGKey(1), 20000)
+    gs = jax.vmap(lambda k: zeroth_order_grad(f, theta, k, sigma=0.5, n_pairs=4, kind=kind)[0])(keys)
     true = A @ theta + b
     se = gs.std(0) / np.sqrt(gs.shape[0])
     assert np.all(np.abs(gs.mean(0) - true) < 4 * se + 1e-12)
     # the standard error is small enough that a 5 % bias would have been seen
     assert np.all(4 * se < 0.05 * np.abs(true))
+    if kind == "orthogonal":
+        # one full orthogonal block (n_pairs = dim) on a quadratic: the exact gradient from every draw
+        g3 = jax.vmap(lambda k: zeroth_order_grad(f, theta, k, sigma=0.5, n_pairs=3, kind=kind)[0])(keys[:64])
+        np.testing.assert_allclose(g3, np.broadcast_to(true, g3.shape), rtol=1e-9, atol=1e-9)
+        gauss = jax.vmap(lambda k: zeroth_order_grad(f, theta, k, sigma=0.5, n_pairs=4)[0])(keys)
+        assert np.all(gs.std(0) < gauss.std(0))
 
 
 def test_robust_rows_drops_exploding_rows():

@@ -21,13 +21,13 @@ plots = false
 """
 
 
-def _run(tmp_path, name, extra=()):
+def _run(tmp_path, name, extra=(), target="arm-st"):
     cfg = tmp_path / "tiny.toml"
     cfg.write_text(TINY)
     p = argparse.ArgumentParser()
     add_arguments(p)
     out = tmp_path / name
-    assert cli_main(p.parse_args(["arm-st", "--out", str(out), "--config", str(cfg), "--no-progress", *extra])) == 0
+    assert cli_main(p.parse_args([target, "--out", str(out), "--config", str(cfg), "--no-progress", *extra])) == 0
     return json.loads((out / "tuned.json").read_text())
 
 
@@ -42,6 +42,17 @@ def test_tune_arm_st_schema_and_determinism(tmp_path):
     del a["gains"]
     with pytest.raises(ValueError, match="missing key 'gains'"):
         stjax.check_tuned_json(a, "arm-st")
+
+
+def test_tune_arm_cst_schema(tmp_path):
+    """arm-cst: the conditioned law tuned and held out on the fast path, the plain law tuned beside it at the same
+    limit, its published-condition flag and the plain law's held-out row in tuned.json."""
+    a = _run(tmp_path, "cst", target="arm-cst")
+    stjax.check_tuned_json(a, "arm-cst")
+    assert a["torque_limit"] == stjax.tune.cli.DEFAULTS["arm-cst"]["torque_limit"]
+    assert isinstance(a["certificate"]["conditioned_st"], bool)
+    assert a["heldout"]["full"]["tuned"]["backend"] == "fast" and a["heldout"]["full"]["tuned"]["kind"] == "cst"
+    assert a["heldout"]["full"]["plain_st_tuned"]["kind"] == "st"
 
 
 def test_unknown_target_and_keys(tmp_path, capsys):

@@ -74,6 +74,7 @@ class ConditionedArmST(Controller):
     k2: object = eqx.field(converter=jnp.asarray)
     tau_max: object = eqx.field(converter=jnp.asarray, default=2.5)
     smooth_width: object = None
+    lam = -0.5  # the exponent (a class constant: the conditioned law is the classic super-twisting one)
 
     def __check_init__(self):
         check_gain("ConditionedArmST", "k1", self.k1)

@@ -21,13 +21,14 @@ from ._options import KernelOptions as KernelOptions
 from ._options import Problem as Problem
 from ._options import exponent_form as exponent_form
 from ._options import make_problem as make_problem
+from ._options import st_law as st_law
 from ._scalar import poly_sincos as poly_sincos
 
 ENGINES = {m.NAME: m for m in (cpu_fast, gpu_kernel, generic)}
 BACKENDS = ("auto",) + tuple(ENGINES)
 
 __all__ = ["ENGINES", "BACKENDS", "Problem", "make_problem", "select_engine", "options_for", "simulate_batch",
-           "FastOptions", "KernelOptions", "GenericOptions", "Exponent", "exponent_form", "fold_spec",
+           "FastOptions", "KernelOptions", "GenericOptions", "Exponent", "exponent_form", "st_law", "fold_spec",
            "poly_sincos"]
 
 
@@ -60,7 +61,7 @@ def options_for(engine: str, controller=None, **kwargs):
     if "exponent" in names and "exponent" not in fields and ("classic" in kwargs or "runtime_classic" in kwargs):
         classic, rt = kwargs.get("classic"), kwargs.get("runtime_classic", True)
         if classic is not None or not rt:
-            fields["exponent"] = exponent_form(controller.reaching_law, classic, rt)
+            fields["exponent"] = exponent_form(st_law(controller), classic, rt)
     return cls(**fields)
 
 

@@ -27,6 +27,12 @@ class Exponent(enum.Enum):
     RUNTIME = "runtime"  # a traced exponent: one uniform run-time branch between the two per step
 
 
+def st_law(controller):
+    """What holds a super-twisting controller's ``k1``, ``k2``, ``lam`` and ``smooth_width``: its reaching law, or
+    the conditioned controller itself (:class:`~stjax.control.conditioned.ConditionedArmST`, exponent -1/2)."""
+    return getattr(controller, "reaching_law", controller)
+
+
 def exponent_form(law, classic=None, runtime=True) -> Exponent:
     """The exponent's form from the reaching law's ``lam``: ``classic=None`` from its value (``RUNTIME`` if it is
     traced and ``runtime``, else ``POW``); ``True`` vouches for -1/2 (a ``ValueError`` if it is concretely not);

@@ -40,7 +40,7 @@ from ..plants.base import ManipulatorPlant
 from ..simulate import STATUS_OK, Solution
 from ..tasks import time_derivatives
 from ._fold import _cast, _fold_arm, _per_joint, _to_minor, fold_spec
-from ._options import Exponent, FastOptions, Problem, exponent_form
+from ._options import Exponent, FastOptions, Problem, exponent_form, st_law
 from ._rigid_body import _cholesky_solve, _dot, _forward_dynamics, _kinematics, _mass_matrix, _materialize, _rnea
 from ._scalar import _sincos, _sub, _vsub
 
@@ -112,15 +112,10 @@ def run(problem: Problem, options: FastOptions = FastOptions()) -> Solution:
     batch_checks("fast path", problem)
     if options.sincos not in ("poly", "lib"):
         raise ValueError(f"fast path: `sincos` must be 'poly' or 'lib', got {options.sincos!r}.")
-    if type(problem.controller) is ConditionedArmST:
-        if options.exponent not in (None, Exponent.CLASSIC):
-            raise ValueError("fast path: the conditioned super-twisting law has the exponent -1/2; pass "
-                             "exponent=None or Exponent.CLASSIC.")
-        exponent = Exponent.CLASSIC
-    else:
-        exponent = options.exponent or exponent_form(problem.controller.reaching_law)
-        if exponent is Exponent.CLASSIC:
-            exponent_form(problem.controller.reaching_law, classic=True)  # refuses a concrete lam other than -1/2
+    law = st_law(problem.controller)
+    exponent = options.exponent or exponent_form(law)
+    if exponent is Exponent.CLASSIC:
+        exponent_form(law, classic=True)  # refuses a concrete lam other than -1/2
     resolved = dataclasses.replace(options, exponent=exponent, fold=resolve_fold(
         options.fold, problem.plant, problem.controller, problem.in_axes))
     return _core_jit(problem, resolved)
@@ -201,8 +196,7 @@ def _core(problem: Problem, opts: FastOptions):
     tau_max = _cast(_to_minor(plant.tau_max, pax == 0), dtype)
     surface = controller.surface
     conditioned = type(controller) is ConditionedArmST
-    # The conditioned controller holds its gains itself (exponent -1/2); the plain one in its reaching law.
-    law = controller if conditioned else controller.reaching_law
+    law = st_law(controller)  # the conditioned controller holds its gains itself (exponent -1/2)
     nom = _fold_arm(_cast(_to_minor(surface.nominal, cax == 0), dtype), fold[1], cax == 0)
     n = int(np.shape(plant.arm.d)[-1])  # also for a batched plant, whose d is (batch, n_dof)
     cb = cax == 0

@@ -52,7 +52,7 @@ def engine_options(engine, plant, controller, plant_fn, opts):
     if opts.get("fold", True) is True:
         changes["fold"] = engines.fold_spec(None if plant_fn is not None else plant, controller)
     if "classic" not in opts and o.exponent is None:
-        changes["exponent"] = engines.exponent_form(controller.reaching_law)
+        changes["exponent"] = engines.exponent_form(engines.st_law(controller))
     elif opts.get("classic", 0) is None and opts.get("runtime_classic", True):
         changes["exponent"] = Exponent.RUNTIME
     if engine == "pallas" and "same_arm" not in opts:

@@ -35,6 +35,7 @@ _COMMON = {
     "lr_final": 0.02,
     "sigma": 0.1,
     "n_pairs": 6,
+    "zo_directions": "gaussian",  # or "orthogonal" (orthogonal-ES directions; stjax.tune.estimators.directions)
     "refresh": 10,  # iterations (CMA-ES: generations) on one training batch
     "cma_sigma0": 0.3,
     "rs_radius": 3.0,  # random search box half-width in log space (slopes 20 e^{+-3}: 1 to 400)

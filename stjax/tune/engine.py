@@ -48,6 +48,7 @@ class TuneConfig(NamedTuple):
     lr_final: float = 0.01
     sigma: float = 0.1  # zeroth-order smoothing radius in raw coordinates
     n_pairs: int = 8
+    directions: str = "gaussian"  # zeroth-order perturbation directions: "gaussian" or "orthogonal"
     refresh: int = 10  # iterations on one training batch
     width0: float = 0.05  # pathwise smoothing width (annealed)
     width1: float = 0.005
@@ -132,7 +133,8 @@ def tune_step(prob: ArmTuningProblem, state: TuneState, cfg: TuneConfig):
     rollouts = 0
     if cfg.estimator in ("zo", "mix"):
         f = lambda r: prob.objective(r, keys, aux=True)  # noqa: E731
-        g_z, v_z, info = zeroth_order_grad(f, state.raw, k_dir, sigma=cfg.sigma, n_pairs=cfg.n_pairs)
+        g_z, v_z, info = zeroth_order_grad(f, state.raw, k_dir, sigma=cfg.sigma, n_pairs=cfg.n_pairs,
+                                           kind=cfg.directions)
         log["objective"] = float(info["f_center"])
         log.update({k: float(v) for k, v in info["aux_center"].items()})
         rollouts += (2 * cfg.n_pairs + 1) * prob.batch

@@ -6,7 +6,7 @@
   the smoothed objective ``E J(theta + s eps)`` (for a quadratic ``J``: of ``J`` itself). All ``2 P`` perturbed
   designs are evaluated in one vmapped batch on the same realisations (common random numbers), and only forward
   rollouts are needed, so it runs on the fast forward engine and sees the tracking-loss indicator and the nonsmooth
-  law itself.
+  law itself. The directions are i.i.d. Gaussian or orthogonal (:func:`directions`).
 * :func:`pathwise_grad` — the per-realisation Jacobian of the (smoothed-law) losses by ``jax.jacfwd`` (memory flat
   in the horizon for a handful of parameters), aggregated robustly by :func:`robust_rows`. Why robust: on
   realisations that lose track, differentiating the long chaotic rollout gives per-realisation gradients many
@@ -25,16 +25,36 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-__all__ = ["zeroth_order_grad", "pathwise_grad", "robust_rows", "mixed_grad"]
+__all__ = ["directions", "zeroth_order_grad", "pathwise_grad", "robust_rows", "mixed_grad"]
 
 
-def zeroth_order_grad(f_batch, theta, key, *, sigma=0.1, n_pairs=8, center=True):
+def directions(key, n_pairs, dim, dtype, kind="gaussian"):
+    """``(n_pairs, dim)`` perturbation directions with ``E[eps eps^T] = I`` per row: ``"gaussian"`` i.i.d.
+    ``N(0, I)``; ``"orthogonal"`` blocks of mutually orthogonal rows of norm ``sqrt(dim)`` (the orthogonal-ES
+    estimator of Choromanski et al., ICML 2018, "Structured evolution with compact architectures for scalable
+    policy optimization"): each row is uniform on that sphere, so the estimate stays unbiased, and no two rows of a
+    block probe the same direction, which lowers its variance when ``n_pairs`` is comparable to ``dim``."""
+    if kind == "gaussian":
+        return jax.random.normal(key, (n_pairs, dim), dtype)
+    if kind != "orthogonal":
+        raise ValueError(f"zeroth_order_grad: `directions` must be 'gaussian' or 'orthogonal', got {kind!r}.")
+    blocks = []
+    for b in range(-(-n_pairs // dim)):
+        g = jax.random.normal(jax.random.fold_in(key, b), (dim, dim), dtype)
+        q, r = jnp.linalg.qr(g)
+        q = q * jnp.sign(jnp.diagonal(r))[None, :]  # Haar-distributed (Mezzadri 2007)
+        blocks.append(q.T * jnp.sqrt(jnp.asarray(dim, dtype)))
+    return jnp.concatenate(blocks)[:n_pairs]
+
+
+def zeroth_order_grad(f_batch, theta, key, *, sigma=0.1, n_pairs=8, center=True, kind="gaussian"):
     """``(g, var, info)``: antithetic smoothing estimate of the gradient of ``f_batch`` at ``theta``.
 
-    ``f_batch(thetas (m, P)) -> (m,)`` (or ``((m,), aux)``) evaluates designs on shared realisations. ``var`` is the per-coordinate
-    variance of the estimate (spread over pairs / n_pairs). ``info["f_center"]`` is ``f(theta)`` when ``center``
-    (evaluated in the same batch), and ``info["f_pairs"]`` the ``(n_pairs, 2)`` values."""
-    eps = jax.random.normal(key, (n_pairs, theta.shape[0]), theta.dtype)
+    ``f_batch(thetas (m, P)) -> (m,)`` (or ``((m,), aux)``) evaluates designs on shared realisations. ``var`` is the
+    per-coordinate variance of the estimate (spread over pairs / n_pairs). ``info["f_center"]`` is ``f(theta)`` when
+    ``center`` (evaluated in the same batch), and ``info["f_pairs"]`` the ``(n_pairs, 2)`` values. ``kind``: the
+    directions (:func:`directions`)."""
+    eps = directions(key, n_pairs, theta.shape[0], theta.dtype, kind)
     pts = jnp.concatenate([theta + sigma * eps, theta - sigma * eps] + ([theta[None]] if center else []))
     f = f_batch(pts)
     aux = None

@@ -71,7 +71,7 @@ def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st"
     w = ObjectiveWeights(cfg["w_chattering"], cfg["w_saturation"], cfg["w_lost"], cfg["w_cvar"], cfg["cvar_alpha"])
     tcfg = TuneConfig(estimator=cfg["estimator"], iterations=int(cfg["iterations"]),
                       learning_rate=cfg["learning_rate"], lr_final=cfg["lr_final"], sigma=cfg["sigma"],
-                      n_pairs=int(cfg["n_pairs"]), refresh=int(cfg["refresh"]))
+                      n_pairs=int(cfg["n_pairs"]), refresh=int(cfg["refresh"]), directions=cfg["zo_directions"])
     key = jax.random.PRNGKey(int(cfg["seed"]))
     m0, s0 = cfg["init_margin"], cfg["init_slope"]
     raw0 = arm_st_to_raw(1.5 * np.sqrt(m0 * L), 1.1 * m0 * L, s0, L)

@@ -1,0 +1,75 @@
+"""Throughput of the conditioned super-twisting law (``stjax.arm_conditioned_st``) against the plain law, on the CPU
+fast path and on the general engine, on the arm tuner's random-phase family at a limit where the conditioning acts.
+
+    python -m benchmarks.conditioned --json benchmarks/results/conditioned_cpu.json [--batch 256] [--steps 1000]
+
+Each configuration: ``stjax.simulate_batch`` compiled and warmed up by a first call (``compile_s`` includes that
+call), then timed best of ``--repeats`` calls; ``realisation_steps_per_s = batch * steps / best_s``. float64, RK4,
+dt = 1 ms. The JSON is rewritten after each configuration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from . import machine
+
+CONFIGS = (("plain", "fast"), ("conditioned", "fast"), ("conditioned", "generic"))
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--json", required=True)
+    p.add_argument("--batch", type=int, default=256)
+    p.add_argument("--steps", type=int, default=1000)
+    p.add_argument("--limit", type=float, default=1.8, help="actuator limit [N m]")
+    p.add_argument("--repeats", type=int, default=3)
+    a = p.parse_args(argv)
+
+    import jax
+    import numpy as np
+
+    jax.config.update("jax_enable_x64", True)
+    import stjax
+
+    arm = stjax.anthropomorphic_arm()
+    task = stjax.arm_paper_task(arm)
+    plant = stjax.ManipulatorPlant(arm, tau_max=np.full(4, a.limit))
+    dist = jax.vmap(lambda k: stjax.random_phase_disturbance(k, 4))(
+        jax.random.split(jax.random.PRNGKey(0), a.batch))
+    laws = {"plain": stjax.arm_super_twisting(arm),
+            "conditioned": stjax.arm_conditioned_st(arm, tau_max=np.full(4, a.limit))}
+    out = {"command": "python -m benchmarks.conditioned " + " ".join(argv or []), "machine": machine.device_info(),
+           "config": vars(a), "records": []}
+    path = Path(a.json)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    for law, backend in CONFIGS:
+        def call():
+            sol = stjax.simulate_batch(plant, laws[law], task, dist, horizon=a.steps * 1e-3, dt=1e-3,
+                                       backend=backend, transient_s=0.0)
+            return jax.block_until_ready(sol.final_state), sol
+
+        t0 = time.perf_counter()
+        _, sol = call()
+        compile_s = time.perf_counter() - t0
+        times = []
+        for _ in range(a.repeats):
+            t0 = time.perf_counter()
+            call()
+            times.append(time.perf_counter() - t0)
+        best = min(times)
+        rec = {"law": law, "backend": backend, "batch": a.batch, "steps": a.steps, "compile_s": compile_s,
+               "best_s": best, "realisation_steps_per_s": a.batch * a.steps / best,
+               "saturation_fraction_mean": float(np.mean(np.asarray(sol.metrics["saturation_fraction"]).sum(-1))),
+               "load_avg": list(__import__("os").getloadavg())}
+        out["records"].append(rec)
+        path.write_text(json.dumps(out, indent=2))
+        print(f"{law:12s} {backend:8s} {rec['realisation_steps_per_s']:.3g} realisation-steps/s "
+              f"(best {best:.2f} s, compile {compile_s:.1f} s)", flush=True)
+
+
+if __name__ == "__main__":
+    main()
