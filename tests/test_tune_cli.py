@@ -53,6 +53,11 @@ def test_tune_arm_cst_schema(tmp_path):
     assert isinstance(a["certificate"]["conditioned_st"], bool)
     assert a["heldout"]["full"]["tuned"]["backend"] == "fast" and a["heldout"]["full"]["tuned"]["kind"] == "cst"
     assert a["heldout"]["full"]["plain_st_tuned"]["kind"] == "st"
+    assert a["heldout"]["full"]["tuned_gains_plain_law"]["kind"] == "st"
+    assert a["designs"]["tuned_gains_plain_law"] == a["designs"]["tuned"]
+    t = a["cst_targets"]
+    assert t["conditioned_condition_holds"] == a["certificate"]["conditioned_st"]
+    assert t["plain_st_lost_ge_5pct"] == (a["heldout"]["plain_st_tuned"]["lost_tracking_rate"] >= 0.05)
 
 
 def test_unknown_target_and_keys(tmp_path, capsys):

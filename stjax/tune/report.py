@@ -11,7 +11,7 @@ import numpy as np
 
 from ..metrics import LOST_TRACKING_BOUND, Status
 
-__all__ = ["lost_tracking", "design_metrics", "check_tuned_json", "arm_st_targets"]
+__all__ = ["lost_tracking", "design_metrics", "check_tuned_json", "arm_st_targets", "arm_cst_targets"]
 
 
 def lost_tracking(metrics: dict, status, threshold: float = LOST_TRACKING_BOUND) -> np.ndarray:
@@ -130,4 +130,26 @@ def arm_st_targets(d: dict, name: str = "tuned") -> dict:
         "chattering_at_or_below_m2_s20": bool(ref and t["chattering_index"] <= ref[0]["chattering_index"]),
         # the design's mean IAE over the lowest mean IAE among the hand points at or above its chattering
         "iae_ratio_to_best_hand_above": (t["iae_mean"] / min(p["iae_mean"] for p in above) if above else None),
+    }
+
+
+def arm_cst_targets(d: dict) -> dict:
+    """The tuning issue's arm-cst targets on an arm-cst tuned.json: at its torque limit the tuned plain
+    super-twisting law loses track in >= 5 % of the held-out realisations, the tuned conditioned law in <= 1 % with
+    its published condition true, and the limit leaves a positive torque margin along the task (the tracking torque
+    plus the disturbance bound inside the limit on every joint); with the IAE ratio of the two tuned laws and the
+    conditioned design's gains under the plain law (what the conditioning alone changes)."""
+    h, c = d["heldout"], d["certificate"]
+    t, p = h["tuned"], h["plain_st_tuned"]
+    same = h.get("tuned_gains_plain_law")
+    return {
+        "n_heldout": int(h["n"]),
+        "torque_limit": d["torque_limit"],
+        "torque_margin_positive": bool(min(c["torque_margin_along_task"]) > 0),
+        "plain_st_lost_ge_5pct": bool(p["lost_tracking_rate"] >= 0.05),
+        "conditioned_lost_le_1pct": bool(t["lost_tracking_rate"] <= 0.01),
+        "conditioned_condition_holds": bool(c["conditioned_st"]),
+        "plain_over_conditioned_iae_mean": p["iae_mean"] / t["iae_mean"] if t["iae_mean"] > 0 else None,
+        "tuned_gains_plain_law_lost": None if same is None else same["lost_tracking_rate"],
+        "tuned_gains_plain_law_over_conditioned_iae_mean": None if same is None else same["iae_mean"] / t["iae_mean"],
     }

@@ -98,6 +98,9 @@ def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st"
     if main_kind == "cst":
         designs["plain_st_tuned"] = arm_st_from_raw(trained["st"], jnp.asarray(L))
         kind_of["plain_st_tuned"] = "st"
+        # The conditioned design's own gains under the plain law: what the conditioning alone changes (windup).
+        designs["tuned_gains_plain_law"] = designs["tuned"]
+        kind_of["tuned_gains_plain_law"] = "st"
     for name, (raw, _, _) in baselines.items():
         designs[name] = arm_st_from_raw(raw, jnp.asarray(L))
         kind_of[name] = main_kind
@@ -167,6 +170,10 @@ def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st"
     }
     if main_kind == "cst":
         result["heldout"]["plain_st_tuned"] = _short(held["plain_st_tuned"])
+        result["heldout"]["tuned_gains_plain_law"] = _short(held["tuned_gains_plain_law"])
+        from .report import arm_cst_targets
+
+        result["cst_targets"] = arm_cst_targets(result)
     if grid:
         from .report import arm_st_targets
 
