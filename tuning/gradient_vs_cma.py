@@ -16,6 +16,12 @@ import json
 from pathlib import Path
 
 
+def _method(r):
+    """The tuner's name from its estimator (the training objective of the pathwise and mixed estimators is that of
+    the smoothed law)."""
+    return {"zo": "ZO-Adam", "pathwise": "pathwise-Adam", "mix": "mixed-Adam"}[r["config"].get("estimator", "zo")]
+
+
 def summarise(paths):
     rows = []
     for p in paths:
@@ -26,14 +32,15 @@ def summarise(paths):
         for name, m in full.items():
             if name.startswith("hand") or name in ("paper", "initial"):
                 continue
-            method = "ZO-Adam" if name == "tuned" else name
+            method = _method(r) if name == "tuned" else name
             rollouts = used["gradient"] if name == "tuned" else used.get(name, used.get("baseline"))
             rows.append({"run": label, "design": method, "heldout_objective": m.get("objective"),
                          "iae_mean": m["iae_mean"], "chattering_index": m["chattering_index"],
                          "lost_tracking_rate": m["lost_tracking_rate"], "rollouts": rollouts,
                          "config_changes": {k: v for k, v in r["config"].items()
                                             if k in ("lr_final", "init_slope", "n_pairs", "iterations", "refresh",
-                                                     "extra_cma_factor")}})
+                                                     "extra_cma_factor", "zo_directions", "sigma", "seed",
+                                                     "estimator", "learning_rate")}})
     return rows
 
 
@@ -48,11 +55,12 @@ def plot(paths, rows, path):
         r = json.loads(Path(p).read_text())
         label = Path(p).parent.parent.name
         h = r["history"]["st"]
-        a.plot([x["rollouts"] for x in h], [x["objective"] for x in h], lw=1, label=f"ZO-Adam ({label})")
+        a.plot([x["rollouts"] for x in h], [x["objective"] for x in h], lw=1, label=f"{_method(r)} ({label})")
         for name, bh in r.get("baseline_history", {}).items():
             ys = [x["best"] for x in bh]
             a.plot([x["rollouts"] for x in bh], ys, lw=1, ls="--" if name.startswith("cma") else ":",
                    label=f"{name} ({label}), best of generation" if name.startswith("cma") else f"{name} ({label})")
+    a.set_ylim(top=3.0)  # the first iterations' objective (up to ~25) would flatten the rest
     a.set_xlabel("rollouts (one realisation x training horizon)")
     a.set_ylabel("training objective J (batch of the iteration)")
     a.set_title("training: objective against rollouts", fontsize=9)
@@ -60,11 +68,11 @@ def plot(paths, rows, path):
     rows = sorted([x for x in rows if x["heldout_objective"] is not None], key=lambda x: x["heldout_objective"])
     names = [f"{x['design']}\n({x['run']}, {x['rollouts']})" for x in rows]
     b.barh(range(len(rows)), [x["heldout_objective"] for x in rows],
-           color=["C3" if x["design"] == "ZO-Adam" else "C0" for x in rows])
+           color=["C3" if x["design"].endswith("-Adam") else "C0" for x in rows])
     b.set_yticks(range(len(rows)), names, fontsize=6)
     b.invert_yaxis()
     b.set_xlabel("held-out objective J (256 x 19 s; lower is better)")
-    b.set_title("held out: red ZO-Adam, blue CMA-ES / random search (rollouts)", fontsize=9)
+    b.set_title("held out: red gradient (Adam), blue CMA-ES / random search (rollouts)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)

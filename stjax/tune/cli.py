@@ -134,7 +134,9 @@ _PDPLUS = {
 }
 DEFAULTS = {
     "arm-st": {**_COMMON, "torque_limit": 2.5, "kind": "st"},
-    "arm-cst": {**_COMMON, "torque_limit": 1.8, "kind": "cst"},
+    # 1.6 N m: the tightest limit (in steps of 0.05) that leaves the tracking torque plus the disturbance bound
+    # inside it on every joint (joint 2: 0.72 + 0.8 N m, margin 0.08); docs/tuning.md, "The arm-cst limit study".
+    "arm-cst": {**_COMMON, "torque_limit": 1.6, "kind": "cst"},
     "exo-istsmc": _EXO,
     "arm-pdplus": _PDPLUS,
 }

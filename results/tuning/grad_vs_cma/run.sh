@@ -7,3 +7,10 @@ for v in A_cma3x B_lr_final C_steep_start D_more_steps; do
   uptime
   /usr/bin/time -f "$v wall %e s, peak %M kB" stjax tune arm-st --out $D/$v/run --config $D/$v/config.toml --no-progress
 done
+# Eighth session: orthogonal directions (E), with a steep start and a slower decay (F, and F at seeds 1 and 2),
+# one full orthogonal block per step (H), twice the smoothing radius (I), and the pathwise estimator on the
+# smoothed law (G, 240 steps = 3840 rollouts).
+for v in E_orthogonal F_orth_steep F_seed1 F_seed2 H_orth_block I_orth_sigma G_pathwise; do
+  uptime
+  /usr/bin/time -f "$v wall %e s, peak %M kB" stjax tune arm-st --out $D/$v/run --config $D/$v/config.toml --no-progress
+done
