@@ -71,8 +71,14 @@ def test_sigint_mid_run_keeps_the_previous_output(tmp_path):
             break
         lines.append(line)
         if "[1/2]" in line:
+            # Ctrl-C, again every half second while the program runs: under load one SIGINT was once not acted on
+            # (the map finished and exited 0); the program ignores further SIGINTs once it handles one.
             time.sleep(1.0)
-            p.send_signal(signal.SIGINT)
+            for _ in range(20):
+                if p.poll() is not None:
+                    break
+                p.send_signal(signal.SIGINT)
+                time.sleep(0.5)
             break
     assert any("[1/2]" in ln for ln in lines), "".join(lines)
     _, err = p.communicate(timeout=300)

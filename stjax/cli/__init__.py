@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
 import sys
 
 from . import _common
@@ -85,6 +86,8 @@ def main(argv=None) -> int:
         return report_error(f"{type(e).__name__}: {e} (STJAX_TRACEBACK=1 shows where)", prog=prog, as_json=as_json,
                             code=EXIT_USAGE)
     except KeyboardInterrupt:
+        if as_program:  # a second Ctrl-C must not interrupt the way out (in-process callers keep their handler)
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
         print(f"{prog}: interrupted", file=sys.stderr)
         if as_program:  # leave now: an interpreter teardown racing XLA's threads mid-compile can segfault (-11)
             sys.stdout.flush()
