@@ -62,8 +62,11 @@ def test_sigint_mid_run_keeps_the_previous_output(tmp_path):
     _old_run(out)
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     # The default 200 x 200 map runs for tens of seconds in blocks; SIGINT lands between two blocks.
+    # The child starts with Ctrl-C's default action, as from a shell: a child inherits an ignored SIGINT (Python then
+    # installs no KeyboardInterrupt handler), and in the full suite the worker running this test had it ignored.
     p = subprocess.Popen([sys.executable, "-m", "stjax.cli", "stability-map", "--out", str(out), "--no-critical"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     lines, t0 = [], time.time()
     while time.time() - t0 < 300:
         line = p.stderr.readline()
@@ -71,14 +74,8 @@ def test_sigint_mid_run_keeps_the_previous_output(tmp_path):
             break
         lines.append(line)
         if "[1/2]" in line:
-            # Ctrl-C, again every half second while the program runs: under load one SIGINT was once not acted on
-            # (the map finished and exited 0); the program ignores further SIGINTs once it handles one.
             time.sleep(1.0)
-            for _ in range(20):
-                if p.poll() is not None:
-                    break
-                p.send_signal(signal.SIGINT)
-                time.sleep(0.5)
+            p.send_signal(signal.SIGINT)
             break
     assert any("[1/2]" in ln for ln in lines), "".join(lines)
     _, err = p.communicate(timeout=300)
