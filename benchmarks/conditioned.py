@@ -4,7 +4,7 @@ fast path and on the general engine, on the arm tuner's random-phase family at a
     python -m benchmarks.conditioned --json benchmarks/results/conditioned_cpu.json [--batch 256] [--steps 1000]
 
 Each configuration: ``stjax.simulate_batch`` compiled and warmed up by a first call (``compile_s`` includes that
-call), then timed best of ``--repeats`` calls; ``realisation_steps_per_s = batch * steps / best_s``. float64, RK4,
+call), then timed best of ``--repeats`` calls (``machine.time_calls``); ``realisation_steps_per_s = batch * steps / best_s``. float64, RK4,
 dt = 1 ms. The JSON is rewritten after each configuration.
 """
 
@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -42,29 +43,24 @@ def main(argv=None):
         jax.random.split(jax.random.PRNGKey(0), a.batch))
     laws = {"plain": stjax.arm_super_twisting(arm),
             "conditioned": stjax.arm_conditioned_st(arm, tau_max=np.full(4, a.limit))}
-    out = {"command": "python -m benchmarks.conditioned " + " ".join(argv or []), "machine": machine.device_info(),
+    args = sys.argv[1:] if argv is None else argv
+    out = {"command": " ".join(["python -m benchmarks.conditioned", *args]), "machine": machine.device_info(),
            "config": vars(a), "records": []}
     path = Path(a.json)
     path.parent.mkdir(parents=True, exist_ok=True)
     for law, backend in CONFIGS:
         def call():
-            sol = stjax.simulate_batch(plant, laws[law], task, dist, horizon=a.steps * 1e-3, dt=1e-3,
-                                       backend=backend, transient_s=0.0)
-            return jax.block_until_ready(sol.final_state), sol
+            return stjax.simulate_batch(plant, laws[law], task, dist, horizon=a.steps * 1e-3, dt=1e-3,
+                                        backend=backend, transient_s=0.0)
 
         t0 = time.perf_counter()
-        _, sol = call()
+        sol = jax.block_until_ready(call())
         compile_s = time.perf_counter() - t0
-        times = []
-        for _ in range(a.repeats):
-            t0 = time.perf_counter()
-            call()
-            times.append(time.perf_counter() - t0)
-        best = min(times)
+        best, _, _ = machine.time_calls(call, (), budget_s=float("inf"), max_reps=a.repeats, warm=False)
         rec = {"law": law, "backend": backend, "batch": a.batch, "steps": a.steps, "compile_s": compile_s,
                "best_s": best, "realisation_steps_per_s": a.batch * a.steps / best,
                "saturation_fraction_mean": float(np.mean(np.asarray(sol.metrics["saturation_fraction"]).sum(-1))),
-               "load_avg": list(__import__("os").getloadavg())}
+               "load_avg": machine.load()}
         out["records"].append(rec)
         path.write_text(json.dumps(out, indent=2))
         print(f"{law:12s} {backend:8s} {rec['realisation_steps_per_s']:.3g} realisation-steps/s "

@@ -109,12 +109,13 @@ def peak_memory():
     return out
 
 
-def time_calls(fn, args, budget_s, max_reps=5):
-    """``(best, median, reps)`` seconds of ``fn(*args)`` after one warm-up call: up to ``max_reps`` calls, fewer
-    once ``budget_s`` has passed."""
+def time_calls(fn, args, budget_s, max_reps=5, warm=True):
+    """``(best, median, reps)`` seconds of ``fn(*args)`` after one warm-up call (``warm=False``: the caller made
+    it): up to ``max_reps`` calls, fewer once ``budget_s`` has passed."""
     import jax
 
-    jax.block_until_ready(fn(*args))  # warm
+    if warm:
+        jax.block_until_ready(fn(*args))
     times = []
     t_start = time.perf_counter()
     while len(times) < max_reps:

@@ -20,7 +20,7 @@ from .engine import ArmTuningProblem, TuneConfig, config_baselines, train
 from .family import RANDOM_PHASE_FAMILY, family_rate_bound
 from .objective import ObjectiveWeights
 from .params import arm_st_from_raw, arm_st_to_raw
-from .report import print_heldout
+from .report import arm_cst_targets, arm_st_targets, print_heldout
 from .verify import certificate, hand_grid, heldout, paper_design
 
 __all__ = ["run_arm", "task_torque_margin"]
@@ -171,12 +171,8 @@ def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st"
     if main_kind == "cst":
         result["heldout"]["plain_st_tuned"] = _short(held["plain_st_tuned"])
         result["heldout"]["tuned_gains_plain_law"] = _short(held["tuned_gains_plain_law"])
-        from .report import arm_cst_targets
-
         result["cst_targets"] = arm_cst_targets(result)
     if grid:
-        from .report import arm_st_targets
-
         result["targets"] = {name: arm_st_targets(result, name) for name in held if not name.startswith("hand")}
     if cfg["plots"]:
         try:
