@@ -107,6 +107,15 @@ from .control.pid import PID as PID
 from .control.conditioned import admissible_u_range as admissible_u_range
 from .control.conditioned import arm_conditioned_st as arm_conditioned_st
 from .control.conditioned import ConditionedArmST as ConditionedArmST
+from .control.implicit import arm_conditioned_implicit_st as arm_conditioned_implicit_st
+from .control.implicit import arm_implicit_st as arm_implicit_st
+from .control.implicit import ConditionedImplicitArmST as ConditionedImplicitArmST
+from .control.implicit import exo_implicit_st as exo_implicit_st
+from .control.implicit import implicit_st_step as implicit_st_step
+from .control.implicit import ImplicitSTController as ImplicitSTController
+from .control.implicit import ImplicitSuperTwisting as ImplicitSuperTwisting
+from .control.implicit_params import implicit_st_region as implicit_st_region
+from .control.implicit_params import implicit_st_region_inv as implicit_st_region_inv
 
 # Integrators, metrics, one closed loop
 from .integrators import integrator_step as integrator_step
@@ -157,6 +166,9 @@ from .stability import rk4_stability_check as rk4_stability_check
 from .stability import sampled_pd_check as sampled_pd_check
 from .stability import SampledLoopReport as SampledLoopReport
 from .stability import seeber_horn_2017 as seeber_horn_2017
+from .stability.implicit import implicit_st_accuracy as implicit_st_accuracy
+from .stability.implicit import SEEBER_ANDRITSCH_2025 as SEEBER_ANDRITSCH_2025
+from .stability.implicit import seeber_andritsch_2025_implicit as seeber_andritsch_2025_implicit
 from .stability import simulate_canonical_st as simulate_canonical_st
 from .stability import st_necessary_condition as st_necessary_condition
 from .stability import st_stability_report as st_stability_report

@@ -1,5 +1,6 @@
 """The analytical stability report of super-twisting gains: every condition of :mod:`.certificates` with its margin
-and reference, for the classic law (``lam = -1/2``) and, marked not applicable, for ISTSMC exponents."""
+and reference, for the classic law (``lam = -1/2``) and, marked not applicable, for ISTSMC exponents; with
+``implicit=True`` also the proper implicit discretisation's condition (:mod:`.implicit`, Seeber & Andritsch 2025)."""
 
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ from .certificates import (
     worst_case_contraction,
     worst_case_critical_k1,
 )
+from .implicit import SEEBER_ANDRITSCH_2025, implicit_st_accuracy, seeber_andritsch_2025_implicit
 
 __all__ = ["STCondition", "STStabilityReport", "st_stability_report"]
 
@@ -49,9 +51,12 @@ class STStabilityReport(NamedTuple):
         k1, k2, L: the gains and the bound ``|d phi/dt| <= L`` (same units as the canonical ST).
         lam: the reaching-law exponent (-1/2: classic ST/STSMC; (-1/2, 0): ISTSMC).
         applicable: whether the super-twisting conditions cover this law (``lam == -1/2``).
-        certified: True iff applicable and a published sufficient condition holds (Seeber–Horn 2017 or Levant 1998).
+        certified: True iff applicable and a published sufficient condition holds (Seeber–Horn 2017 or Levant 1998;
+            with ``implicit``: Seeber–Andritsch 2025, eq. 15).
         conditions: the individual checks (:class:`STCondition`).
         notes: what applies and what does not.
+        implicit: whether the report is for the proper implicit discretisation (:func:`stjax.implicit_st_step`).
+        T: the implicit law's sampling period [s] (``None``: not given), for its accuracy ``L T^2``.
     """
 
     k1: float
@@ -62,6 +67,8 @@ class STStabilityReport(NamedTuple):
     certified: bool
     conditions: tuple
     notes: str
+    implicit: bool = False
+    T: float | None = None
 
     def condition(self, name: str) -> STCondition:
         for c in self.conditions:
@@ -73,6 +80,8 @@ class STStabilityReport(NamedTuple):
         """A JSON-ready dict: one boolean per condition (False where not applicable) plus the details."""
         d = {"k1": self.k1, "k2": self.k2, "L": self.L, "lam": self.lam, "applicable": self.applicable,
              "certified": self.certified}
+        if self.implicit:
+            d["implicit"], d["T"] = True, self.T
         for c in self.conditions:
             d[c.name] = bool(c.holds) if c.holds is not None else False
         d["conditions"] = {
@@ -95,7 +104,11 @@ class STStabilityReport(NamedTuple):
             lines.append(f"  [{tag}] {c.name} ({c.kind}): {c.statement}")
             lines.append(f"          {c.margin}")
             lines.append(f"          ref: {c.reference}")
-        if self.certified:
+        if self.certified and self.implicit:
+            bound = "" if self.T is None else f" = {self.L * self.T ** 2:.4g}"
+            verdict = (f"yes -- the implicit law reaches |sigma| <= L T^2{bound} in finitely many steps for every "
+                       "|d phi/dt| <= L")
+        elif self.certified:
             verdict = "yes -- finite-time stable for every |d phi/dt| <= L"
         elif self.applicable:
             verdict = "no"
@@ -127,7 +140,7 @@ def _st_conditions(holds, margins) -> tuple:
                  for (name, kind, statement, reference), h, m in zip(_ST_CONDITIONS, holds, margins, strict=True))
 
 
-def st_stability_report(k1, k2, L, lam=-0.5) -> STStabilityReport:
+def st_stability_report(k1, k2, L, lam=-0.5, *, implicit=False, T=None) -> STStabilityReport:
     """Check super-twisting gains ``(k1, k2)`` against the perturbation bound ``L``; see :class:`STStabilityReport`.
 
     For ``lam = -1/2`` (the arm paper's ST, the exoskeleton paper's STSMC) the checks are: Seeber & Horn (2017)
@@ -142,7 +155,14 @@ def st_stability_report(k1, k2, L, lam=-0.5) -> STStabilityReport:
     (ii) at best ultimate boundedness under perturbations. The report marks every ST condition "not applicable" and
     never certifies.
 
-    Raises ``ValueError`` for non-positive gains or ``L``, and for ``lam`` outside ``[-1/2, 0)``.
+    ``implicit=True`` reports on the proper implicit discretisation (:func:`stjax.implicit_st_step`, Seeber &
+    Andritsch 2025; ``lam`` must be -1/2): the conditions above are listed, followed by
+    ``"seeber_andritsch_2025_implicit"`` (eq. 15: ``k2 > L`` and ``k1 > sqrt(k2 + L)``, sufficient for
+    ``|sigma| <= L T^2`` after finitely many steps), which alone decides ``certified``. ``T`` (the sampling period,
+    implicit only) adds the bound ``L T^2`` to its margin.
+
+    Raises ``ValueError`` for non-positive gains or ``L``, for ``lam`` outside ``[-1/2, 0)``, for ``implicit`` with
+    ``lam != -1/2`` and for ``T`` without ``implicit`` or not positive.
     """
     _check_st_gains(k1, k2, L, "st_stability_report")
     k1, k2, L, lam = float(k1), float(k2), float(L), float(lam)
@@ -152,6 +172,12 @@ def st_stability_report(k1, k2, L, lam=-0.5) -> STStabilityReport:
             f"(ISTSMC), got {lam}."
         )
     classic = lam == -0.5
+    if implicit and not classic:
+        raise ValueError(f"st_stability_report: the implicit law (implicit=True) is the classic super-twisting; "
+                         f"`lam` must be -0.5, got {lam}.")
+    if T is not None and not (implicit and math.isfinite(float(T)) and float(T) > 0):
+        raise ValueError(f"st_stability_report: `T` is the implicit law's sampling period, a positive number with "
+                         f"implicit=True; got T = {T!r}, implicit = {implicit!r}.")
     if not classic:
         na = (f"not applicable: lam = {lam:g} != -1/2 (ISTSMC); dz/dt = -k2 |s|^{1 + 2 * lam:g} sign(s) vanishes at "
               f"s = 0, so no finite-time rejection of |d phi/dt| <= L")
@@ -198,4 +224,17 @@ def st_stability_report(k1, k2, L, lam=-0.5) -> STStabilityReport:
     if not certified and r < 1:
         notes += (" These gains converge by the worst-case analysis but no published sufficient condition "
                   "certifies them.")
-    return STStabilityReport(k1, k2, L, lam, True, certified, conds, notes)
+    if not implicit:
+        return STStabilityReport(k1, k2, L, lam, True, certified, conds, notes)
+    T = None if T is None else float(T)
+    sa = bool(seeber_andritsch_2025_implicit(k1, k2, L))
+    sa_m = sh_m + ("" if T is None else f"; accuracy L T^2 = {float(implicit_st_accuracy(L, T)):.4g} at T = {T:g} s")
+    conds = conds + (STCondition(
+        "seeber_andritsch_2025_implicit", sa, "sufficient",
+        "k2 > L and k1 > sqrt(k2 + L) (implicit law: |sigma| <= L T^2 after finitely many steps)", sa_m,
+        SEEBER_ANDRITSCH_2025),)
+    notes = ("proper implicit super-twisting (discrete time): the certificate is Seeber-Andritsch 2025 eq. 15 (the "
+             "same inequality as Seeber-Horn 2017, a discrete-time guarantee for every sampling period); the other "
+             "conditions are the continuous-time law's, listed for comparison. The conditioned (saturated) form's "
+             "conditions (eq. 19) were not recovered.")
+    return STStabilityReport(k1, k2, L, lam, True, sa, conds, notes, True, T)
