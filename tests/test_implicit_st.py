@@ -247,6 +247,12 @@ ARM_OPTS = dict(horizon=0.3, dt=1e-3, transient_s=0.2)
 N_MC = 16  # one chunk of the Monte Carlo driver on one device
 
 
+def arm_task():
+    """A joint-space sine task (cheaper to trace than the arm paper's inverse-kinematics task) [rad]."""
+    return stjax.SineJointTask(amplitude=np.full(4, 0.3), omega=np.array([1.0, 1.3, 1.6, 1.9]), phase=np.zeros(4),
+                               offset=np.array([0.0, 0.6, -0.9, 0.4]))
+
+
 def _dist_fn(key):
     return stjax.random_cosine_disturbance(key, 4, amplitude=(0.4, 0.8))
 
@@ -254,16 +260,16 @@ def _dist_fn(key):
 @pytest.fixture(scope="module")
 def arm_runs(arm):
     """Two compiled arm loops: the plain implicit law through stjax.monte_carlo (general engine) on the random
-    cosine family, and jax.vmap(stjax.simulate) of the conditioned implicit law at a 1 N m limit over two starts,
-    on the reference and with joints 2-3 0.4 rad off it (no disturbance), recorded."""
-    task = stjax.arm_paper_task(arm)
+    cosine family, and jax.vmap(stjax.simulate) of the conditioned implicit law at a 1.5 N m limit over two starts,
+    on the reference and with every joint 0.4 rad off it (no disturbance), recorded."""
+    task = arm_task()
     mc = stjax.monte_carlo(stjax.ManipulatorPlant(arm), stjax.arm_implicit_st(arm), task, _dist_fn, N_MC,
                            jax.random.PRNGKey(23), devices=[jax.devices()[0]], chunk_size=N_MC, progress=False,
-                           **ARM_OPTS)
-    lim = 1.0
+                           integrator="euler", **ARM_OPTS)  # euler: the cheaper compile
+    lim = 1.5
     plant_lim = stjax.ManipulatorPlant(arm, tau_max=lim)
     x_ref = default_initial_state(plant_lim, task)
-    x0s = jnp.stack([x_ref, x_ref.at[1:3].add(0.4)])
+    x0s = jnp.stack([x_ref, x_ref.at[:4].add(0.4)])
     cist = stjax.arm_conditioned_implicit_st(arm, tau_max=lim)
     sat = jax.jit(jax.vmap(lambda x0: stjax.simulate(plant_lim, cist, task, None, x0=x0, horizon=0.5, dt=1e-3,
                                                      transient_s=0.4, record_every=1)))(x0s)
@@ -286,15 +292,17 @@ def test_conditioned_implicit_arm_in_vmap_simulate_respects_tau_max_and_recovers
     assert np.max(np.abs(tau)) <= lim + 1e-12
     frac = np.asarray(sat.metrics["saturation_fraction"])
     assert np.all(frac[0] == 0) and np.max(frac[1]) > 0  # only the start off the reference saturates
-    assert np.max(np.abs(cmd[1])) > 1.05 * lim
+    assert np.max(np.abs(cmd[1])) > 1.5 * lim  # measured 2.48 N m commanded at the start
     assert np.all(np.isfinite(np.asarray(sat.final_state)))
-    assert np.max(np.abs(sigma[:, -1])) < 1e-6  # measured ~5e-8: back on the surface after the saturated transient
+    # Back on the surface after the saturated transient (measured max |sigma| 3.5e-8 at 0.5 s). With a 1 N m limit the
+    # same start is infeasible (joints 2-3 saturated half the time, tracking lost): no law recovers there.
+    assert np.max(np.abs(sigma[:, -1])) < 1e-6
 
 
 def test_conditioned_implicit_arm_sample_is_eq_18_when_saturated(arm, rng):
     # One controller evaluation: saturated -> the integrator moves towards the control the saturated torque realises
     # (eq. 18); unsaturated -> exactly the plain implicit update.
-    task = stjax.arm_paper_task(arm)
+    task = arm_task()
     refs = stjax.time_derivatives(task, 0.7, 2)
     y = jnp.concatenate([refs[0] + jnp.asarray(rng.normal(size=4)) * 0.2, refs[1] + jnp.asarray(rng.normal(size=4))])
     z = jnp.asarray(rng.normal(size=4))
@@ -331,15 +339,16 @@ def test_exo_implicit_stsmc_tracks_case_4_at_10_ms():
 
 
 def test_sampling_period_is_checked(arm):
-    plant, task = stjax.ManipulatorPlant(arm), stjax.arm_paper_task(arm)
+    plant, task, x0 = stjax.ManipulatorPlant(arm), arm_task(), jnp.zeros(8)
     for ctrl in (stjax.arm_implicit_st(arm), stjax.arm_conditioned_implicit_st(arm)):
         with pytest.raises(ValueError, match=r"built for Ts = 0.001 s but the loop samples at Ts = 0.002 s"):
-            stjax.simulate(plant, ctrl, task, horizon=0.01, dt=1e-3, Ts=2e-3)
+            stjax.simulate(plant, ctrl, task, x0=x0, horizon=0.01, dt=1e-3, Ts=2e-3)
         with pytest.raises(ValueError, match="discrete-time"):
-            stjax.simulate(plant, ctrl, task, horizon=0.01, dt=1e-3, controller_mode="continuous")
+            stjax.simulate(plant, ctrl, task, x0=x0, horizon=0.01, dt=1e-3, controller_mode="continuous")
     with pytest.raises(ValueError, match=r"built for Ts = 0.01 s but the loop samples at Ts = 0.001 s"):
         stjax.simulate(stjax.ExoskeletonPlant(), stjax.exo_implicit_st(), stjax.SineJointTask(
-            amplitude=np.ones(2), omega=np.ones(2), phase=np.zeros(2), offset=np.zeros(2)), horizon=0.01, dt=1e-3)
+            amplitude=np.ones(2), omega=np.ones(2), phase=np.zeros(2), offset=np.zeros(2)), x0=jnp.zeros(8),
+            horizon=0.01, dt=1e-3)
     with pytest.raises(ValueError, match="`Ts`"):
         stjax.arm_implicit_st(arm, Ts=0.0)
     with pytest.raises(ValueError, match="`k2` must be positive"):
@@ -347,7 +356,7 @@ def test_sampling_period_is_checked(arm):
 
 
 def test_auto_backend_routes_the_implicit_laws_to_the_general_engine(arm):
-    plant, task = stjax.ManipulatorPlant(arm), stjax.arm_paper_task(arm)
+    plant, task = stjax.ManipulatorPlant(arm), arm_task()
     dists = jax.vmap(_dist_fn)(jax.random.split(jax.random.PRNGKey(1), 2))
     for ctrl in (stjax.arm_implicit_st(arm), stjax.arm_conditioned_implicit_st(arm)):
         prob = stjax.make_problem(plant, ctrl, task, dists, **ARM_OPTS)
