@@ -15,6 +15,7 @@ train_horizon_s = 0.05
 n_pairs = 1
 heldout_n = 2
 heldout_horizon_s = 0.1
+heldout_transient_s = 0.05
 hand_margins = [2.0]
 hand_slopes = [20.0]
 plots = false
@@ -31,12 +32,27 @@ def _run(tmp_path, name, extra=(), target="arm-st"):
     return json.loads((out / "tuned.json").read_text())
 
 
+def _strip(d):
+    """tuned.json without what depends on the wall clock."""
+    if isinstance(d, dict):
+        return {k: _strip(v) for k, v in d.items() if not (k.startswith("wall") or k.endswith("wall_s")
+                                                          or k in ("timings", "run_s", "compile_s"))}
+    if isinstance(d, list):
+        return [_strip(v) for v in d]
+    return d
+
+
 def test_tune_arm_st_schema_and_determinism(tmp_path):
     a = _run(tmp_path, "a")
     stjax.check_tuned_json(a, "arm-st")
-    b = _run(tmp_path, "b")
+    assert a["timings"]["train"]["n_compilations"] == 1 and a["timings"]["total"]["xla_compilations"] > 0
+    # the library round trip: the preset's problem, tuned by run_preset, gives the CLI's tuned.json (same seed)
+    cfg = tmp_path / "tiny.toml"
+    b = stjax.tune.run_preset("arm-st", stjax.tune.cli.load_config("arm-st", str(cfg)), tmp_path / "b",
+                              progress=False)
+    b = json.loads(json.dumps(b))
     assert a["gains"] == b["gains"]  # same seed, same result
-    assert a["heldout"]["tuned"] == {**b["heldout"]["tuned"], "wall_s": a["heldout"]["tuned"]["wall_s"]}
+    assert _strip({k: v for k, v in a.items() if k != "wall_time_s"}) == _strip(b)
     c = _run(tmp_path, "a")  # resumes from the checkpoint: nothing left to train, same gains
     assert c["gains"] == a["gains"]
     del a["gains"]

@@ -48,6 +48,7 @@ _COMMON = {
     "cvar_alpha": 0.9,
     "heldout_n": 256,  # tuning/arm_st_full.toml: 4096 (the issue's >= 1000; on a GPU)
     "heldout_horizon_s": 19.0,
+    "heldout_transient_s": 5.0,  # held-out metrics "after the transient" and the tracking-loss flag start here
     "L_samples": 0,  # extra sampled L over this many draws (0: the exact worst case only)
     "baselines": True,  # CMA-ES and random search
     "baseline_budget_factor": 1.0,  # their rollouts = this x the tuner's
@@ -56,6 +57,9 @@ _COMMON = {
     "plots": True,  # the figures (false: tuned.json only)
     "hand_margins": [1.5, 2.0, 4.0, 8.0],  # the hand grid every report carries (Levant margin m x slope)
     "hand_slopes": [2.9, 6.0, 10.0, 20.0, 40.0],
+    "scale": "auto",  # "auto" (gpu where jax.default_backend() is a GPU), "cpu" or "gpu"
+    "gpu_train_batch": 1024,  # at the GPU scale: realisations per design and iteration (at least)
+    "gpu_heldout_n": 65536,  # at the GPU scale: held-out realisations per design (at least)
 }
 # exo-istsmc: sized for a few minutes on 2 CPU cores (docs/tuning.md, "Exoskeleton"); tuning/exo_istsmc.toml is
 # the larger run.
@@ -98,6 +102,9 @@ _EXO = {
     "hand_pole_scales": [0.5, 1.0, 2.0],  # x the default's triple pole at -5
     "case2_runs": True,  # the paper's case 2 itself for paper / default / tuned (and the before/after figure)
     "plots": True,
+    "scale": "auto",  # the general engine only (no kernel for the exoskeleton yet): modest GPU sizes
+    "gpu_train_batch": 256,
+    "gpu_heldout_n": 4096,
 }
 # arm-pdplus: continuous-time PD+ with RK4 at 0.25 ms (stjax.tune.pdplus) costs 4x the arm's 1 ms rollout, so the
 # defaults are small (a few minutes on 2 CPU cores; docs/tuning.md, "Arm PD+"); tuning/arm_pdplus.toml is larger.
@@ -131,6 +138,9 @@ _PDPLUS = {
     "hand_grid": True,
     "hand_wn_scales": [1.0, 1.5],  # x the paper's wn
     "hand_zetas": [0.4, 0.7],  # one damping ratio for every joint
+    "scale": "auto",  # continuous-time PD+ runs on the general engine: modest GPU sizes
+    "gpu_train_batch": 256,
+    "gpu_heldout_n": 4096,
 }
 DEFAULTS = {
     "arm-st": {**_COMMON, "torque_limit": 2.5, "kind": "st"},
@@ -148,6 +158,8 @@ def add_arguments(p):
     p.add_argument("--config", default=None, help="TOML file overriding the embedded defaults")
     p.add_argument("--no-resume", action="store_true", help="ignore a checkpoint in --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--compile-cache", default=None, metavar="DIR|off",
+                   help="JAX's persistent compilation cache (default: $STJAX_COMPILE_CACHE or ~/.cache/stjax/xla)")
 
 
 def load_config(target, path=None) -> dict:
@@ -169,20 +181,35 @@ def load_config(target, path=None) -> dict:
     return cfg
 
 
-def cli_main(args) -> int:
-    cfg = load_config(args.target, args.config)
-    if args.target == "exo-istsmc":
-        from .exo_run import run_exo as run
-    elif args.target == "arm-pdplus":
-        from .pdplus_run import run_pdplus as run
-    else:
-        from .run import run_arm as run
+def compile_cache(where) -> str | None:
+    """Switch on JAX's persistent compilation cache in ``where`` (``"off"``: not at all; ``None``: the environment's
+    ``STJAX_COMPILE_CACHE`` or ``~/.cache/stjax/xla``); returns the folder used."""
+    import os
 
+    import jax
+
+    where = where or os.environ.get("STJAX_COMPILE_CACHE") or str(Path.home() / ".cache" / "stjax" / "xla")
+    if where == "off":
+        return None
+    Path(where).mkdir(parents=True, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", where)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return where
+
+
+def cli_main(args) -> int:
+    from .presets import run_preset
+
+    cfg = load_config(args.target, args.config)
+    cache = compile_cache(getattr(args, "compile_cache", "off"))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    progress = getattr(args, "progress", None) or (False if args.no_progress else True)
     t0 = time.perf_counter()
-    result = run(cfg, out, resume=not args.no_resume, progress=not args.no_progress, target=args.target)
-    result["wall_time_s"] = time.perf_counter() - t0 + result.pop("_resumed_wall_s", 0.0)
+    result = run_preset(args.target, cfg, out, resume=not args.no_resume, progress=progress)
+    result["wall_time_s"] = time.perf_counter() - t0
+    result["timings"]["compile_cache"] = cache
     (out / "tuned.json").write_text(json.dumps(result, indent=2))
     print(f"stjax tune {args.target}: wrote {out / 'tuned.json'} ({result['wall_time_s']:.0f} s)")
     return 0

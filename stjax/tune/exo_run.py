@@ -1,6 +1,7 @@
-"""The exoskeleton tuning run behind ``stjax tune exo-istsmc``: the tuner (zeroth-order Adam, :mod:`.engine`) on
-the randomised case 4 + case-2 fault (:mod:`.exo`), CMA-ES and random search at the same rollouts, held-out
-verification with the exact law and the report (tuned.json, figures).
+"""The exoskeleton preset ``exo-istsmc`` (:func:`stjax.tune.preset`): the ISTSMC problem on the randomised case 4 +
+case-2 fault (:mod:`.exo`), the designs its report holds out and the report (tuned.json, figures); the run is
+:func:`stjax.tune.presets.run_preset` (the tuner, CMA-ES and random search at the same rollouts, held-out
+verification with the exact law).
 
 Reference designs on the same held-out realisations (all with ``lam = -0.3``, the paper's ISTSMC exponent):
 
@@ -20,7 +21,6 @@ from __future__ import annotations
 import functools
 import math
 import time
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -28,14 +28,15 @@ import numpy as np
 
 from .. import ExoskeletonPlant, SineJointTask, levant_1998_gains, simulate, st_stability_report
 from ..montecarlo import monte_carlo
-from .engine import TuneConfig, config_baselines, train
-from .exo import (ExoFaultFamily, ExoTuningProblem, exo_controller, exo_family_fn, exo_istsmc_from_raw,
+from .exo import (ExoFaultFamily, exo_controller, exo_family_fn, exo_istsmc_from_raw,
                   exo_istsmc_to_raw)
-from .objective import ObjectiveWeights, design_objective, realisation_terms
-from .report import design_metrics, print_heldout
-from .run import _lst, _short
+from .objective import design_objective, realisation_terms
+from .presets import Preset, register_preset
+from .problem import FunctionParameterisation, Objective, TuningProblem
+from .report import design_metrics
+from .run import _lst, _short, weights_of
 
-__all__ = ["run_exo", "exo_default_design", "exo_design", "exo_certificate", "exo_heldout", "check_exo_tuned_json"]
+__all__ = ["exo_problem", "exo_default_design", "exo_design", "exo_certificate", "exo_heldout", "check_exo_tuned_json"]
 
 
 def _setting():
@@ -219,10 +220,78 @@ def check_exo_tuned_json(d: dict) -> None:
          "family must describe the design and the training and held-out families")
 
 
-def run_exo(cfg: dict, out: Path, *, resume=True, progress=True, target="exo-istsmc") -> dict:
-    if not jax.config.jax_enable_x64:
-        raise ValueError("stjax tune exo-istsmc needs float64: call jax.config.update('jax_enable_x64', True) first "
-                         "(the flat-output inversion, b ~ 1e4, loses the tracking error in float32)")
+def _families(cfg):
+    fl = lambda v: tuple(map(float, v))  # noqa: E731 (TOML lists -> hashable tuples)
+    fam_kw = dict(fault_gain=fl(cfg["fault_gain"]), sines_amplitude=fl(cfg["sines_bound"]),
+                  sines_terms=int(cfg["sines_terms"]), sines_omega=fl(cfg["sines_omega"]), onset_grid=float(cfg["Ts"]))
+    return (ExoFaultFamily(onset=fl(cfg["train_fault_onset_s"]), **fam_kw),
+            ExoFaultFamily(onset=fl(cfg["heldout_fault_onset_s"]), **fam_kw))
+
+
+def exo_problem(cfg: dict, family=None) -> TuningProblem:
+    """The exoskeleton's ISTSMC training problem (``family``: the held-out one instead of the training family):
+    the 12-vector of :func:`stjax.tune.exo.exo_istsmc_from_raw` (Hurwitz surface, ``k1, k2 > 0``, ``lam`` in
+    (-1/2, 0) by construction), starting from the Hurwitz default with Levant's gains for the case-2 fault's L."""
+    lim = float(cfg["torque_limit"])
+    plant, task, x0 = _plant_task(lim)
+    default, lev = exo_default_design(lim)
+    train_fam, held_fam = _families(cfg)
+    fam = train_fam if family is None else family
+    raw0 = exo_istsmc_to_raw(default["poles"], default["k1"], default["k2"], default["lam"])
+    param = FunctionParameterisation(("poles", "c", "k1", "k2", "lam"), exo_istsmc_from_raw,
+                                     lambda p: exo_istsmc_to_raw(p["poles"], p["k1"], p["k2"], p["lam"]),
+                                     words="exo_istsmc_from_raw: poles -(0.01 + e^r), k1 = e^a, k2 = e^b, lam in "
+                                           "(-1/2, 0)")
+
+    def controller(p, smooth_width=0.0):
+        return exo_controller(plant.params, p, smooth_width=smooth_width)
+
+    def design_log(raw):
+        d = exo_istsmc_from_raw(raw)
+        return {k: np.asarray(d[k]).tolist() for k in ("poles", "k1", "k2", "lam")}
+
+    prob = TuningProblem(plant, task, exo_family_fn(fam), controller, param.from_raw(raw0),
+                         horizon=float(cfg["train_horizon_s"]), dt=float(cfg["dt"]),
+                         objective=Objective.from_weights(weights_of(cfg)), parameterisation=param, name="exo-istsmc",
+                         x0=x0, Ts=float(cfg["Ts"]), transient_s=float(cfg["transient_s"]), backend="generic",
+                         info={"L": float(lev["L"]), "lev": lev, "default": default, "train_family": train_fam,
+                               "heldout_family": held_fam, "design_log": design_log})
+    prob.raw0 = raw0
+    return prob
+
+
+def _exo_designs(ctx) -> dict:
+    cfg, prob = ctx.cfg, ctx.problem
+    S = _setting()
+    H = exo_problem(cfg, prob.info["heldout_family"])
+    d0 = prob.info["default"]
+    L = prob.info["L"]
+    d = {"tuned": _lst_np(ctx.trained["istsmc"].params),
+         "paper": exo_design([-5.0, -5.0, -5.0], S.K1_PAPER, S.K2_PAPER, S.LAM_ISTSMC), "hurwitz_default": d0}
+    for name, (raw, _, _) in ctx.baselines.items():
+        d[name] = _lst_np(exo_istsmc_from_raw(raw))
+    for m, s in (_hand(cfg) if cfg["hand_grid"] else []):
+        k1, k2 = (float(v) for v in levant_1998_gains(m * L))
+        d[f"hand_m{m:g}_p{s:g}"] = exo_design(s * np.asarray(d0["poles"]), k1, k2, S.LAM_ISTSMC)
+    return {k: (H, v, {}) for k, v in d.items()}
+
+
+def _exo_aliases(ctx):
+    return {"hand_m1_p1": "hurwitz_default"} if "hand_m1_p1" in ctx.designs else {}
+
+
+def _exo_heldout(cfg):
+    return {"horizon": float(cfg["heldout_horizon_s"]), "folder": f"heldout_runs_{_digest(_families(cfg)[1])}"}
+
+
+_WORDS = ("ISTSMC (Zhang, Zhang & Sun 2023, eqs. 6-9) on the exoskeleton, per joint: fourth-order surface "
+          "s = c1 e + c2 e' + c3 e'' + e''' with c from three negative real poles, reaching law u = -k1 sig(s, "
+          "1 + lam) + z, z' = -k2 sig(s, 1 + 2 lam), lam in (-1/2, 0); raw 12-vector [log(|p| - 0.01) (3 x 2), "
+          "log k1 (2), log k2 (2), logit of the exponent (2)]")
+
+
+def _exo_report(ctx) -> dict:
+    cfg, prob, held = ctx.cfg, ctx.problem, ctx.held
     S = _setting()
     from ..reproduce.exo_analysis import paper_surface_refusal
 
@@ -230,69 +299,27 @@ def run_exo(cfg: dict, out: Path, *, resume=True, progress=True, target="exo-ist
                if k != "simulations_started_before_refusal"}  # (a counter of the reproduction's, not of this run)
     lim = float(cfg["torque_limit"])
     plant, task, x0 = _plant_task(lim)
-    default, lev = exo_default_design(lim)
-    L = float(lev["L"])
-    w = ObjectiveWeights(cfg["w_chattering"], cfg["w_saturation"], cfg["w_lost"], cfg["w_cvar"], cfg["cvar_alpha"])
-    tcfg = TuneConfig(estimator=cfg["estimator"], iterations=int(cfg["iterations"]),
-                      learning_rate=cfg["learning_rate"], lr_final=cfg["lr_final"], sigma=cfg["sigma"],
-                      n_pairs=int(cfg["n_pairs"]), refresh=int(cfg["refresh"]))
-    fl = lambda v: tuple(map(float, v))  # noqa: E731 (TOML lists -> hashable tuples)
-    fam_kw = dict(fault_gain=fl(cfg["fault_gain"]), sines_amplitude=fl(cfg["sines_bound"]),
-                  sines_terms=int(cfg["sines_terms"]), sines_omega=fl(cfg["sines_omega"]), onset_grid=float(cfg["Ts"]))
-    train_fam = ExoFaultFamily(onset=fl(cfg["train_fault_onset_s"]), **fam_kw)
-    held_fam = ExoFaultFamily(onset=fl(cfg["heldout_fault_onset_s"]), **fam_kw)
-    key = jax.random.PRNGKey(int(cfg["seed"]))
-    raw0 = exo_istsmc_to_raw(default["poles"], default["k1"], default["k2"], default["lam"])
-    prob = ExoTuningProblem(plant, task, x0, train_fam, horizon=float(cfg["train_horizon_s"]),
-                            batch=int(cfg["train_batch"]), dt=float(cfg["dt"]), Ts=float(cfg["Ts"]),
-                            transient_s=float(cfg["transient_s"]), weights=w)
-    t_train = time.perf_counter()
-    state, hist = train(prob, raw0, tcfg, key, out / "checkpoint.npz", resume, progress,
-                        f"tune exo-istsmc ({tcfg.estimator})")
-    t_train = time.perf_counter() - t_train
-    budget = int(state.rollouts)
-    baselines, budget_b = config_baselines(prob, raw0, tcfg, cfg, key, budget)
-    d0 = default
-    designs = {"tuned": _lst_np(exo_istsmc_from_raw(state.raw)),
-               "paper": exo_design([-5.0, -5.0, -5.0], S.K1_PAPER, S.K2_PAPER, S.LAM_ISTSMC),
-               "hurwitz_default": d0}
-    for name, (raw, _, _) in baselines.items():
-        designs[name] = _lst_np(exo_istsmc_from_raw(raw))
+    designs = {k: v[1] for k, v in ctx.designs.items()}
+    L, lev = prob.info["L"], prob.info["lev"]
+    train_fam, held_fam = prob.info["train_family"], prob.info["heldout_family"]
     grid = _hand(cfg) if cfg["hand_grid"] else []
-    alias = {}
-    for m, s in grid:
-        k1, k2 = (float(v) for v in levant_1998_gains(m * L))
-        name = f"hand_m{m:g}_p{s:g}"
-        designs[name] = exo_design(s * np.asarray(d0["poles"]), k1, k2, S.LAM_ISTSMC)
-        if m == 1.0 and s == 1.0:
-            alias[name] = "hurwitz_default"
-    hkey = jax.random.PRNGKey(int(cfg["heldout_seed"]))
-
-    t_ver = time.perf_counter()
-    held = exo_heldout(plant, task, x0, held_fam, designs, n=int(cfg["heldout_n"]), key=hkey,
-                       horizon=float(cfg["heldout_horizon_s"]), dt=float(cfg["dt"]), Ts=float(cfg["Ts"]),
-                       transient_s=float(cfg["transient_s"]), weights=w, alias=alias, progress=print_heldout,
-                       out_dir=str(out / f"heldout_runs_{_digest(held_fam)}") if resume else None)
-    t_ver = time.perf_counter() - t_ver
+    baselines, budget, budget_b = ctx.baselines, ctx.budget, ctx.budget_b
     certs = {k: exo_certificate(d, L) for k, d in designs.items()}
     case2, trajs = ({}, {})
     if cfg["case2_runs"]:
         case2, trajs = _case2_runs(plant, task, x0, {k: designs[k] for k in ("paper", "hurwitz_default", "tuned")},
                                    float(cfg["heldout_horizon_s"]), float(cfg["dt"]), float(cfg["Ts"]),
                                    float(cfg["transient_s"]))
-    words = ("ISTSMC (Zhang, Zhang & Sun 2023, eqs. 6-9) on the exoskeleton, per joint: fourth-order surface "
-             "s = c1 e + c2 e' + c3 e'' + e''' with c from three negative real poles, reaching law u = -k1 sig(s, "
-             "1 + lam) + z, z' = -k2 sig(s, 1 + 2 lam), lam in (-1/2, 0); raw 12-vector [log(|p| - 0.01) (3 x 2), "
-             "log k1 (2), log k2 (2), logit of the exponent (2)]")
-    result = {
-        "target": target,
+    ctx.trajs = trajs
+    return {
+        "target": ctx.name,
         "gains": _lst(designs["tuned"]),
         "certificate": {**certs["tuned"], "L_source": lev["source"]},
         "heldout": {
             **{k: _short(held[k]) for k in held if not k.startswith("hand")},
             "hand": [{"margin": m, "pole_scale": s, **_short(held[f"hand_m{m:g}_p{s:g}"])} for m, s in grid],
             "n": int(cfg["heldout_n"]), "horizon_s": float(cfg["heldout_horizon_s"]),
-            "seed": int(cfg["heldout_seed"]), "wall_s": t_ver, "full": held,
+            "seed": int(cfg["heldout_seed"]), "wall_s": ctx.heldout_wall_s, "full": held,
             "certificates": {k: {"hurwitz": v["hurwitz"], "istsmc_unperturbed": v["istsmc"]["holds"]}
                              for k, v in certs.items()},
         },
@@ -310,27 +337,29 @@ def run_exo(cfg: dict, out: Path, *, resume=True, progress=True, target="exo-ist
                           "rollout": f"one realisation x {cfg['train_horizon_s']} s at dt = {cfg['dt']} s, "
                                      f"controller every {cfg['Ts']} s"},
         "family": {
-            "design": {"in_words": words, "n_raw": 12, "pole_floor": 0.01, "lam_range": [-0.5, 0.0]},
+            "design": {"in_words": _WORDS, "n_raw": 12, "pole_floor": 0.01, "lam_range": [-0.5, 0.0]},
             "training": {**train_fam.describe(), "seed": int(cfg["seed"]),
                          "batch_per_iteration": int(cfg["train_batch"]), "horizon_s": float(cfg["train_horizon_s"])},
             "heldout": {**held_fam.describe(), "seed": int(cfg["heldout_seed"]), "n": int(cfg["heldout_n"]),
                         "horizon_s": float(cfg["heldout_horizon_s"])},
             "L_fault": lev,
         },
-        "config": cfg,
-        "history": {"istsmc": hist},
+        "config": {k: v for k, v in cfg.items() if k != "scale_resolved"},
+        "history": {"istsmc": ctx.trained["istsmc"].history},
         "baseline_history": {k: v[1] for k, v in baselines.items()},
-        "train_wall_s": t_train,
+        "train_wall_s": ctx.trained["istsmc"].wall_time_s,
         "baseline_wall_s": {k: v[2] for k, v in baselines.items()},
         "device": str(jax.devices()[0]),
         "x64": bool(jax.config.jax_enable_x64),
     }
-    if cfg["plots"]:
-        try:
-            from .exo_plots import plot_exo_report
 
-            plot_exo_report(result, out, trajs)
-        except Exception as e:  # a figure must not lose the numbers
-            result["plot_error"] = repr(e)
-    result["_resumed_wall_s"] = 0.0
-    return result
+
+def _exo_plot(ctx, result):
+    from .exo_plots import plot_exo_report
+
+    plot_exo_report(result, ctx.out, getattr(ctx, "trajs", {}))
+
+
+register_preset(Preset(name="exo-istsmc", build=exo_problem, designs=_exo_designs, report=_exo_report,
+                       heldout=_exo_heldout, main_label="istsmc", checkpoint_names={"istsmc": "checkpoint.npz"},
+                       aliases=_exo_aliases, plot=_exo_plot, x64=True))

@@ -1,15 +1,12 @@
-"""The arm PD+ tuning run behind ``stjax tune arm-pdplus``: the tuner (zeroth-order Adam, :mod:`.engine`) on the
-random-phase family at the actuator limit (:mod:`.pdplus`), CMA-ES and random search at the same rollouts, and
-held-out verification (``stjax.monte_carlo``, :func:`stjax.tune.exo_run.exo_heldout` with the PD+ controller) of
-the tuned design, the paper's PD+ (also the tuner's start, ``initial``), the baselines and a hand grid (the
+"""The arm PD+ preset ``arm-pdplus`` (:func:`stjax.tune.preset`): the problem on the random-phase family at the
+actuator limit (:mod:`.pdplus`), and its report; the run (:func:`stjax.tune.presets.run_preset`) tunes it, runs
+CMA-ES and random search at the same rollouts and holds out (:func:`stjax.tune.evaluate`) the tuned design, the paper's PD+ (also the tuner's start, ``initial``), the baselines and a hand grid (the
 paper's ``wn`` times a scale, one ``zeta`` for all joints). Writes the numbers only (tuned.json, no figures).
 """
 
 from __future__ import annotations
 
 import functools
-import time
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -21,16 +18,14 @@ from ..plants.arm import anthropomorphic_arm
 from ..plants.base import ManipulatorPlant
 from ..plants.manipulator import mass_matrix
 from ..tasks import arm_paper_task, time_derivatives
-from .engine import TuneConfig, config_baselines, train
-from .exo_run import exo_heldout
 from .family import RANDOM_PHASE_FAMILY
-from .objective import ObjectiveWeights
-from .pdplus import PAPER_WN, PAPER_ZETA, WN_RANGE, ZETA_RANGE, ArmPDPlusProblem, kv_max, pdplus_to_raw
-from .report import print_heldout
-from .run import _short
+from .pdplus import PAPER_WN, PAPER_ZETA, WN_RANGE, ZETA_RANGE, kv_max, pdplus_from_raw, pdplus_to_raw
+from .presets import Preset, register_preset
+from .problem import FunctionParameterisation, Objective, TuningProblem
+from .run import _short, weights_of
 from .verify import family_fn
 
-__all__ = ["run_pdplus", "pdplus_certificate", "check_pdplus_tuned_json"]
+__all__ = ["pdplus_problem", "pdplus_certificate", "check_pdplus_tuned_json"]
 
 HELD_KEYS = ("iae_mean", "iae_p95", "peak_torque", "lost_tracking_rate", "chattering_index")
 
@@ -104,44 +99,67 @@ def check_pdplus_tuned_json(d: dict) -> None:
     _check(isinstance(d["rollouts_used"].get("gradient"), int), "rollouts_used.gradient must be an int")
 
 
-def run_pdplus(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-pdplus") -> dict:
+def pdplus_problem(cfg: dict) -> TuningProblem:
+    """The arm's PD+ training problem: per-joint ``(wn, zeta)`` through :func:`stjax.tune.pdplus.pdplus_from_raw`
+    (``kp, kv > 0`` and ``kv`` below the RK4-stable cap by construction), continuous-time PD+ with RK4 at ``dt``,
+    starting from the paper's PD+."""
     if cfg["estimator"] != "zo":
         raise ValueError(f"stjax tune arm-pdplus: estimator {cfg['estimator']!r} is not implemented for PD+; use "
                          f"'zo' (the zeroth-order estimator on the exact continuous-time loop).")
     lim, dt = float(cfg["torque_limit"]), float(cfg["dt"])
     arm, task, plant, m_min = _setup(lim)
     kvm = kv_max(dt)
-    w = ObjectiveWeights(cfg["w_chattering"], cfg["w_saturation"], cfg["w_lost"], cfg["w_cvar"], cfg["cvar_alpha"])
-    tcfg = TuneConfig(estimator="zo", iterations=int(cfg["iterations"]), learning_rate=cfg["learning_rate"],
-                      lr_final=cfg["lr_final"], sigma=cfg["sigma"], n_pairs=int(cfg["n_pairs"]),
-                      refresh=int(cfg["refresh"]))
-    prob = ArmPDPlusProblem(plant, task, kvm, horizon=float(cfg["train_horizon_s"]), batch=int(cfg["train_batch"]),
-                            dt=dt, transient_s=float(cfg["transient_s"]), weights=w)
-    key = jax.random.PRNGKey(int(cfg["seed"]))
     raw0 = pdplus_to_raw(PAPER_WN, PAPER_ZETA, kvm)
-    t0 = time.perf_counter()
-    state, hist = train(prob, raw0, tcfg, key, out / "checkpoint.npz", resume, progress, "tune arm-pdplus (zo)")
-    walls = {"train": time.perf_counter() - t0}
-    budget = int(state.rollouts)  # the baselines get this many times baseline_budget_factor
-    baselines, budget_b = config_baselines(prob, raw0, tcfg, cfg, key, budget)
-    designs = {"tuned": prob.design(state.raw), "paper": prob.design(raw0), "initial": prob.design(raw0)}
-    designs.update({k: prob.design(v[0]) for k, v in baselines.items()})
-    alias = {"initial": "paper"}
-    grid = _grid(cfg, kvm) if cfg["hand_grid"] else []
-    for s, z, wn, zj in grid:
-        if zj is not None:
-            designs[f"hand_s{s:g}_z{z:g}"] = prob.design(pdplus_to_raw(wn, zj, kvm))
-            if s == 1.0 and z == PAPER_ZETA:
-                alias[f"hand_s{s:g}_z{z:g}"] = "paper"
+    param = FunctionParameterisation(("wn", "zeta", "kp", "kv"), lambda r: pdplus_from_raw(r, kvm),
+                                     lambda p: pdplus_to_raw(p["wn"], p["zeta"], kvm),
+                                     words="pdplus_from_raw: wn in (0.5, 20) rad/s, zeta in (0.2, min(2, kv_max / "
+                                           "(2 wn))), kp = wn^2, kv = 2 zeta wn")
 
-    t_ver = time.perf_counter()
-    held = exo_heldout(plant, task, None, family_fn(plant.n_dof), designs, n=int(cfg["heldout_n"]),
-                       key=jax.random.PRNGKey(int(cfg["heldout_seed"])), horizon=float(cfg["heldout_horizon_s"]),
-                       dt=dt, Ts=None, transient_s=float(cfg["heldout_transient_s"]), weights=w, alias=alias,
-                       progress=print_heldout if progress else None, out_dir=str(out / "heldout_runs") if resume else None,
-                       controller_fn=lambda d: arm_pd_plus(arm, kp=d["kp"], kv=d["kv"]),
-                       sim_options={"controller_mode": "continuous", "integrator": "rk4"})
-    t_ver = time.perf_counter() - t_ver
+    def controller(p):
+        return arm_pd_plus(arm, kp=p["kp"], kv=p["kv"])
+
+    def design_log(raw):
+        d = pdplus_from_raw(raw, kvm)
+        return {k: np.asarray(d[k]).tolist() for k in ("wn", "zeta")}
+
+    prob = TuningProblem(plant, task, family_fn(plant.n_dof), controller, param.from_raw(raw0),
+                         horizon=float(cfg["train_horizon_s"]), dt=dt, objective=Objective.from_weights(weights_of(cfg)),
+                         parameterisation=param, name="arm-pdplus", controller_mode="continuous", integrator="rk4",
+                         transient_s=float(cfg["transient_s"]), backend="generic",
+                         info={"kvm": kvm, "m_min": m_min, "design_log": design_log})
+    prob.raw0 = raw0
+    return prob
+
+
+def _pd_designs(ctx) -> dict:
+    cfg, prob = ctx.cfg, ctx.problem
+    kvm = prob.info["kvm"]
+    design = lambda raw: prob.params(raw)  # noqa: E731
+    d = {"tuned": ctx.trained["pdplus"].params, "paper": design(prob.raw0), "initial": design(prob.raw0)}
+    d.update({k: design(v[0]) for k, v in ctx.baselines.items()})
+    for s, z, wn, zj in (_grid(cfg, kvm) if cfg["hand_grid"] else []):
+        if zj is not None:
+            d[f"hand_s{s:g}_z{z:g}"] = design(pdplus_to_raw(wn, zj, kvm))
+    return {k: (prob, v, {}) for k, v in d.items()}
+
+
+def _pd_aliases(ctx):
+    alias = {"initial": "paper"}
+    alias.update({k: "paper" for k in ctx.designs if k == f"hand_s1_z{PAPER_ZETA:g}"})
+    return alias
+
+
+def _pd_heldout(cfg):
+    return {"horizon": float(cfg["heldout_horizon_s"]), "transient_s": float(cfg["heldout_transient_s"])}
+
+
+def _pd_report(ctx) -> dict:
+    cfg, prob, held = ctx.cfg, ctx.problem, ctx.held
+    lim, dt = float(cfg["torque_limit"]), float(cfg["dt"])
+    kvm, m_min = prob.info["kvm"], prob.info["m_min"]
+    designs = {k: v[1] for k, v in ctx.designs.items()}
+    baselines, budget, budget_b = ctx.baselines, ctx.budget, ctx.budget_b
+    grid = _grid(cfg, kvm) if cfg["hand_grid"] else []
     cert = functools.partial(pdplus_certificate, kvm=kvm, dt=dt, m_min=m_min)
     hand = []
     for s, z, wn, zj in grid:
@@ -152,14 +170,14 @@ def run_pdplus(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-
                                        f"{kvm:.4g} N m s/rad (or wn / zeta outside the parameterisation's range)"})
     lst = lambda d: {k: np.asarray(v).tolist() for k, v in d.items()}  # noqa: E731
     return {
-        "target": target,
+        "target": ctx.name,
         "gains": lst(designs["tuned"]),
         "certificate": cert(designs["tuned"]),
         "heldout": {
             **{k: _short(held[k]) for k in held if not k.startswith("hand")},
             "baseline": _short(held["cma_es"]) if "cma_es" in held else None,
             "hand": hand, "n": int(cfg["heldout_n"]), "horizon_s": float(cfg["heldout_horizon_s"]),
-            "seed": int(cfg["heldout_seed"]), "wall_s": t_ver,
+            "seed": int(cfg["heldout_seed"]), "wall_s": ctx.heldout_wall_s,
             "certificates": {k: cert(d)["sampled_pd_check"]["stable"] for k, d in designs.items()},
         },
         "designs": {k: lst(v) for k, v in designs.items()},
@@ -183,12 +201,16 @@ def run_pdplus(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-
                         "transient_s": float(cfg["heldout_transient_s"])},
         },
         "heldout_full": held,
-        "config": cfg,
-        "history": {"pdplus": hist},
+        "config": {k: v for k, v in cfg.items() if k != "scale_resolved"},
+        "history": {"pdplus": ctx.trained["pdplus"].history},
         "baseline_history": {name: h for name, (_, h, _) in baselines.items()},
-        "train_wall_s": walls["train"],
+        "train_wall_s": ctx.trained["pdplus"].wall_time_s,
         "baseline_wall_s": {name: s for name, (_, _, s) in baselines.items()},
         "device": str(jax.devices()[0]),
         "x64": bool(jax.config.jax_enable_x64),
-        "_resumed_wall_s": 0.0,
     }
+
+
+register_preset(Preset(name="arm-pdplus", build=pdplus_problem, designs=_pd_designs, report=_pd_report,
+                       heldout=_pd_heldout, main_label="pdplus", checkpoint_names={"pdplus": "checkpoint.npz"},
+                       aliases=_pd_aliases))

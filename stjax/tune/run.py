@@ -1,11 +1,12 @@
-"""The arm tuning run behind ``stjax tune arm-st|arm-cst``: L of the family, the tuner, the baselines at the same
-rollouts, held-out verification and the report (tuned.json, figures)."""
+"""The arm presets ``arm-st`` and ``arm-cst`` (:func:`stjax.tune.preset`): the problem (per-joint k1, k2 and surface
+slope in the Seeber-Horn region of the random-phase family's per-joint worst-case L, by construction), the designs
+every report holds out (tuned, the paper's gains, the tuner's start, CMA-ES, random search, the Levant-margin x slope
+hand grid; arm-cst also the plain law tuned beside it and the conditioned design's gains under the plain law) and
+the report (tuned.json, figures). The run itself is :func:`stjax.tune.presets.run_preset`."""
 
 from __future__ import annotations
 
 import functools
-import time
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -16,14 +17,15 @@ from ..plants.base import ManipulatorPlant
 from ..plants.arm import anthropomorphic_arm
 from ..plants.manipulator import inverse_dynamics
 from ..tasks import arm_paper_task, time_derivatives
-from .engine import ArmTuningProblem, TuneConfig, config_baselines, train
 from .family import RANDOM_PHASE_FAMILY, family_rate_bound
-from .objective import ObjectiveWeights
+from .objective import ObjectiveWeights, _controller
 from .params import arm_st_from_raw, arm_st_to_raw
-from .report import arm_cst_targets, arm_st_targets, print_heldout
-from .verify import certificate, hand_grid, heldout, paper_design
+from .presets import Preset, register_preset
+from .problem import FunctionParameterisation, Objective, TuningProblem
+from .report import arm_cst_targets, arm_st_targets
+from .verify import certificate, family_fn, hand_grid, paper_design
 
-__all__ = ["run_arm", "task_torque_margin"]
+__all__ = ["arm_problem", "task_torque_margin", "weights_of"]
 
 
 def task_torque_margin(arm, task, tau_max, f_max=0.8, horizon=19.0, n_times=1901):
@@ -64,61 +66,88 @@ def _short(m):
     return {k: m[k] for k in keys if k in m}
 
 
-def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st") -> dict:
+def weights_of(cfg) -> ObjectiveWeights:
+    """The objective weights of a recipe's ``w_*`` and ``cvar_alpha`` keys."""
+    return ObjectiveWeights(cfg["w_chattering"], cfg["w_saturation"], cfg["w_lost"], cfg["w_cvar"], cfg["cvar_alpha"])
+
+
+def _raw0(cfg, L):
+    m0, s0 = cfg["init_margin"], cfg["init_slope"]
+    return arm_st_to_raw(1.5 * np.sqrt(m0 * L), 1.1 * m0 * L, s0, L)
+
+
+def arm_problem(cfg: dict, kind: str = "st") -> TuningProblem:
+    """The arm's training problem for the law ``kind`` (``"st"``: :func:`stjax.arm_super_twisting`, ``"cst"``:
+    :func:`stjax.arm_conditioned_st`) at the recipe's limit: per-joint ``k1``, ``k2``, ``surface_slope`` through
+    :func:`stjax.tune.params.arm_st_from_raw` on the family's per-joint worst-case L (certified by construction),
+    starting from the hand-grid point (``init_margin``, ``init_slope``)."""
     lim = float(cfg["torque_limit"])
     arm, task, plant, fam, margin, need = _family(lim, int(cfg["L_samples"]))
     L = np.asarray(fam["worst"])
-    w = ObjectiveWeights(cfg["w_chattering"], cfg["w_saturation"], cfg["w_lost"], cfg["w_cvar"], cfg["cvar_alpha"])
-    tcfg = TuneConfig(estimator=cfg["estimator"], iterations=int(cfg["iterations"]),
-                      learning_rate=cfg["learning_rate"], lr_final=cfg["lr_final"], sigma=cfg["sigma"],
-                      n_pairs=int(cfg["n_pairs"]), refresh=int(cfg["refresh"]), directions=cfg["zo_directions"])
-    key = jax.random.PRNGKey(int(cfg["seed"]))
-    m0, s0 = cfg["init_margin"], cfg["init_slope"]
-    raw0 = arm_st_to_raw(1.5 * np.sqrt(m0 * L), 1.1 * m0 * L, s0, L)
-    kinds = [cfg["kind"]] + (["st"] if cfg["kind"] == "cst" else [])
-    trained, histories, rollouts = {}, {}, {}
-    for kind in kinds:
-        prob = ArmTuningProblem(plant, task, jnp.asarray(L), kind=kind, horizon=float(cfg["train_horizon_s"]),
-                                batch=int(cfg["train_batch"]), dt=float(cfg["dt"]), weights=w,
-                                backend=_train_backend(kind))
-        state, hist = train(prob, raw0, tcfg, key, out / f"checkpoint_{kind}.npz", resume, progress,
-                            f"tune {kind} ({tcfg.estimator})")
-        trained[kind] = state.raw
-        histories[kind] = hist
-        rollouts[kind] = int(state.rollouts)
-    main_kind = cfg["kind"]
-    prob = ArmTuningProblem(plant, task, jnp.asarray(L), kind=main_kind, horizon=float(cfg["train_horizon_s"]),
-                            batch=int(cfg["train_batch"]), dt=float(cfg["dt"]), weights=w,
-                            backend=_train_backend(main_kind))
-    budget = rollouts[main_kind]
-    baselines, budget_b = config_baselines(prob, raw0, tcfg, cfg, key, budget)
-    designs = {"tuned": arm_st_from_raw(trained[main_kind], jnp.asarray(L)), "paper": paper_design(),
-               "initial": arm_st_from_raw(raw0, jnp.asarray(L))}
-    kind_of = {"tuned": main_kind, "paper": main_kind, "initial": main_kind}
-    if main_kind == "cst":
-        designs["plain_st_tuned"] = arm_st_from_raw(trained["st"], jnp.asarray(L))
-        kind_of["plain_st_tuned"] = "st"
-        # The conditioned design's own gains under the plain law: what the conditioning alone changes (windup).
-        designs["tuned_gains_plain_law"] = designs["tuned"]
-        kind_of["tuned_gains_plain_law"] = "st"
-    for name, (raw, _, _) in baselines.items():
-        designs[name] = arm_st_from_raw(raw, jnp.asarray(L))
-        kind_of[name] = main_kind
-    grid = hand_grid(L, cfg["hand_margins"], cfg["hand_slopes"]) if cfg["hand_grid"] else []
-    for m, s, d in grid:
-        designs[f"hand_m{m:g}_s{s:g}"] = d
-        kind_of[f"hand_m{m:g}_s{s:g}"] = main_kind
-    hkey = jax.random.PRNGKey(int(cfg["heldout_seed"]))
+    Lj = jnp.asarray(L)
+    raw0 = _raw0(cfg, L)
+    param = FunctionParameterisation(
+        ("k1", "k2", "surface_slope"), lambda r: arm_st_from_raw(r, Lj),
+        lambda p: arm_st_to_raw(p["k1"], p["k2"], p["surface_slope"], L),
+        words="k2 = L (1.001 + e^a), k1 = sqrt(k2 + L) (1.001 + e^b), slope = 0.1 + e^c per joint (Seeber-Horn region "
+              "of the family's per-joint worst-case L)")
+    h = float(cfg["train_horizon_s"])
 
-    t_ver = time.perf_counter()
-    held = heldout(plant, task, {k: _lst(v) for k, v in designs.items()}, n=int(cfg["heldout_n"]), key=hkey,
-                   horizon=float(cfg["heldout_horizon_s"]), dt=float(cfg["dt"]), kind=kind_of, progress=print_heldout,
-                   out_dir=str(out / "heldout_runs") if resume else None, weights=w)
-    t_ver = time.perf_counter() - t_ver
-    iae_arrays = {k: v.pop("_iae") for k, v in held.items()}
+    def controller(p, smooth_width=None):
+        return _controller(arm, p, kind, plant.tau_max, smooth_width)
+
+    def design_log(raw):
+        d = arm_st_from_raw(raw, Lj)
+        return {"surface_slope": np.asarray(d["surface_slope"]).tolist(), "k2_over_L": (np.asarray(d["k2"]) / L).tolist()}
+
+    prob = TuningProblem(plant, task, family_fn(plant.n_dof), controller, param.from_raw(raw0), horizon=h,
+                         dt=float(cfg["dt"]), objective=Objective.from_weights(weights_of(cfg)), parameterisation=param,
+                         name=f"arm-{kind}", transient_s=min(5.0, h / 2), backend=_train_backend(kind),
+                         info={"L": L, "fam": fam, "margin": margin, "need": need, "kind": kind,
+                               "design_log": design_log})
+    prob.raw0 = raw0  # exactly the hand-grid point (not its round trip through the parameterisation)
+    return prob
+
+
+def _companions(cfg, prob):
+    return {"st": arm_problem(cfg, "st")} if prob.info["kind"] == "cst" else {}
+
+
+def _designs(ctx) -> dict:
+    cfg, prob = ctx.cfg, ctx.problem
+    main = prob.info["kind"]
+    probs = {"st": ctx.problems.get("st") or arm_problem(cfg, "st"), "cst": ctx.problems.get("cst")}
+    if main == "cst" and probs["cst"] is None:
+        probs["cst"] = prob
+    P = probs[main]
+    d = {"tuned": (P, ctx.trained[main].params, {"kind": main}), "paper": (P, paper_design(), {"kind": main}),
+         "initial": (P, P.params(prob.raw0), {"kind": main})}
+    if main == "cst":
+        d["plain_st_tuned"] = (probs["st"], ctx.trained["st"].params, {"kind": "st"})
+        # The conditioned design's own gains under the plain law: what the conditioning alone changes (windup).
+        d["tuned_gains_plain_law"] = (probs["st"], ctx.trained["cst"].params, {"kind": "st"})
+    for name, (raw, _, _) in ctx.baselines.items():
+        d[name] = (P, P.params(raw), {"kind": main})
+    for m, s, hd in (hand_grid(prob.info["L"], cfg["hand_margins"], cfg["hand_slopes"]) if cfg["hand_grid"] else []):
+        d[f"hand_m{m:g}_s{s:g}"] = (P, hd, {"kind": main})
+    return d
+
+
+def _heldout(cfg):
+    return {"horizon": float(cfg["heldout_horizon_s"]), "transient_s": float(cfg["heldout_transient_s"]),
+            "backend": "auto"}
+
+
+def _report(ctx) -> dict:
+    cfg, prob, held = ctx.cfg, ctx.problem, ctx.held
+    main_kind, L, margin = prob.info["kind"], prob.info["L"], prob.info["margin"]
+    fam, need, lim = prob.info["fam"], prob.info["need"], float(cfg["torque_limit"])
+    designs = {k: v[1] for k, v in ctx.designs.items()}
+    grid = hand_grid(L, cfg["hand_margins"], cfg["hand_slopes"]) if cfg["hand_grid"] else []
+    baselines, budget, budget_b = ctx.baselines, ctx.budget, ctx.budget_b
     for name in held:
         held[name]["certificate"] = certificate(designs[name], L)
-        if main_kind == "cst" and kind_of[name] == "cst":
+        if main_kind == "cst" and held[name]["kind"] == "cst":
             d = designs[name]
             held[name]["certificate"]["conditioned_st"] = bool(np.all(np.asarray(conditioned_st_condition(
                 np.asarray(d["k1"]), np.asarray(d["k2"]), L, margin))))
@@ -129,7 +158,7 @@ def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st"
     cert["L_source"] = ("exact worst case over the random-phase family (phase, amplitude) along the task's "
                         "reference, per joint")
     result = {
-        "target": target,
+        "target": ctx.name,
         "gains": {k: np.asarray(v).tolist() for k, v in designs["tuned"].items()},
         "certificate": cert,
         "heldout": {
@@ -141,7 +170,7 @@ def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st"
             **{k: _short(held[k]) for k in held if k.startswith("cma_es_x")},
             "hand": [{"m": m, "slope": s, **_short(held[f"hand_m{m:g}_s{s:g}"])} for m, s, _ in grid],
             "n": int(cfg["heldout_n"]), "horizon_s": float(cfg["heldout_horizon_s"]),
-            "seed": int(cfg["heldout_seed"]), "wall_s": t_ver,
+            "seed": int(cfg["heldout_seed"]), "wall_s": ctx.heldout_wall_s,
             "full": {k: {kk: vv for kk, vv in v.items() if kk != "certificate"} for k, v in held.items()},
             "certificates": {k: v["certificate"] for k, v in held.items()},
         },
@@ -161,8 +190,8 @@ def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st"
             "L_per_joint_worst": L.tolist(), "L_per_joint_nominal_F": np.asarray(fam["nominal"]).tolist(),
             "tracking_torque_max_along_task": need.tolist(),
         },
-        "config": cfg,
-        "history": histories,
+        "config": {k: v for k, v in cfg.items() if k != "scale_resolved"},
+        "history": {k: v.history for k, v in ctx.trained.items()},
         "baseline_history": {k: v[1] for k, v in baselines.items()},
         "baseline_wall_s": {k: v[2] for k, v in baselines.items()},
         "device": str(jax.devices()[0]),
@@ -174,12 +203,19 @@ def run_arm(cfg: dict, out: Path, *, resume=True, progress=True, target="arm-st"
         result["cst_targets"] = arm_cst_targets(result)
     if grid:
         result["targets"] = {name: arm_st_targets(result, name) for name in held if not name.startswith("hand")}
-    if cfg["plots"]:
-        try:
-            from .plots import plot_report
-
-            plot_report(result, out, plant, task, designs, kind_of, hkey, iae_arrays)
-        except Exception as e:  # a figure must not lose the numbers
-            result["plot_error"] = repr(e)
-    result["_resumed_wall_s"] = 0.0
     return result
+
+
+def _plot(ctx, result):
+    from .plots import plot_report
+
+    designs = {k: v[1] for k, v in ctx.designs.items()}
+    kind_of = {k: v[2]["kind"] for k, v in ctx.designs.items()}
+    P = ctx.problem
+    plot_report(result, ctx.out, P.plant, P.task, designs, kind_of, jax.random.PRNGKey(int(ctx.cfg["heldout_seed"])),
+                ctx.iae)
+
+
+for _kind in ("st", "cst"):
+    register_preset(Preset(name=f"arm-{_kind}", build=lambda cfg, k=_kind: arm_problem(cfg, k), designs=_designs,
+                           report=_report, heldout=_heldout, main_label=_kind, companions=_companions, plot=_plot))
