@@ -3,6 +3,7 @@ named packages, each compiled once, then timed alternately (A B ... then ... B A
 
     mkdir -p PKGS && cp -r OLD/stjax PKGS/stjax_before && cp -r stjax PKGS/stjax_after
     AB_PKGS=PKGS python benchmarks/ab_inproc.py float64 stjax_before,stjax_after 8 2.0   # dtype, packages, reps, horizon
+    AB_PKGS=PKGS python benchmarks/ab_inproc.py float64 stjax_before,stjax_after 8 0.5 conditioned 1.8  # law, limit
 
 (a tree whose code imports ``stjax.x`` by absolute name needs that name edited to the package's). Prints one
 ``ABINPROC {json}`` line with the min, median and every timed ``timings["run"]`` of 2048 realisations in chunks of
@@ -14,13 +15,15 @@ os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
 sys.path.insert(0, os.environ.get("AB_PKGS", "pkgs"))
 import jax
 dtype = sys.argv[1]; names = sys.argv[2].split(","); reps = int(sys.argv[3]); H = float(sys.argv[4])
+law = sys.argv[5] if len(sys.argv) > 5 else "plain"; lim = float(sys.argv[6]) if len(sys.argv) > 6 else 2.5
 if dtype == "float64":
     jax.config.update("jax_enable_x64", True)
 mods = {nm: importlib.import_module(nm) for nm in names}
 def make(st):
     arm = st.anthropomorphic_arm()
-    plant, task = st.ManipulatorPlant(arm), st.arm_paper_task(arm)
-    ctrl = st.arm_super_twisting(arm, k1=63.0, k2=1980.0, slope=2.9)
+    plant, task = st.ManipulatorPlant(arm, tau_max=[lim] * 4), st.arm_paper_task(arm)
+    ctrl = (st.arm_super_twisting(arm, k1=63.0, k2=1980.0, slope=2.9) if law == "plain" else
+            st.arm_conditioned_st(arm, k1=63.0, k2=1980.0, slope=2.9, tau_max=[lim] * 4))
     fam = lambda k: st.random_cosine_disturbance(k, 4)
     return lambda: st.monte_carlo(plant, ctrl, task, fam, 2048, jax.random.PRNGKey(0), horizon=H, dt=1e-3,
                                   progress=False, backend="fast", chunk_size=1024)
@@ -34,4 +37,4 @@ for rep in range(reps):
         r = runs[nm]()
         res[nm].append(r.timings["run"])
 out = {nm: dict(min=min(v), median=sorted(v)[len(v) // 2], runs=[round(x, 4) for x in v], iae=iae[nm]) for nm, v in res.items()}
-print("ABINPROC", json.dumps(dict(dtype=dtype, n=2048, steps=round(H / 1e-3), load=os.getloadavg()[0], res=out)))
+print("ABINPROC", json.dumps(dict(dtype=dtype, law=law, limit=lim, n=2048, steps=round(H / 1e-3), load=os.getloadavg()[0], res=out)))

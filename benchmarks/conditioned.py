@@ -2,6 +2,10 @@
 fast path and on the general engine, on the arm tuner's random-phase family at a limit where the conditioning acts.
 
     python -m benchmarks.conditioned --json benchmarks/results/conditioned_cpu.json [--batch 256] [--steps 1000]
+    python -m benchmarks.conditioned --json benchmarks/results/conditioned_gpu.json --gpu --batch 1048576 --steps 200
+
+``--gpu``: the GPU kernel (``backend="pallas"``) and the fast path for both laws, and each law's kernel result
+checked against the fast path's on the same batch (``max_rel_state_vs_fast``).
 
 Each configuration: ``stjax.simulate_batch`` compiled and warmed up by a first call (``compile_s`` includes that
 call), then timed best of ``--repeats`` calls (``machine.time_calls``); ``realisation_steps_per_s = batch * steps / best_s``. float64, RK4,
@@ -19,6 +23,7 @@ from pathlib import Path
 from . import machine
 
 CONFIGS = (("plain", "fast"), ("conditioned", "fast"), ("conditioned", "generic"))
+GPU_CONFIGS = (("plain", "pallas"), ("conditioned", "pallas"), ("plain", "fast"), ("conditioned", "fast"))
 
 
 def main(argv=None):
@@ -28,6 +33,7 @@ def main(argv=None):
     p.add_argument("--steps", type=int, default=1000)
     p.add_argument("--limit", type=float, default=1.8, help="actuator limit [N m]")
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--gpu", action="store_true", help="the kernel and the fast path (GPU_CONFIGS)")
     a = p.parse_args(argv)
 
     import jax
@@ -48,7 +54,8 @@ def main(argv=None):
            "config": vars(a), "records": []}
     path = Path(a.json)
     path.parent.mkdir(parents=True, exist_ok=True)
-    for law, backend in CONFIGS:
+    finals = {}
+    for law, backend in (GPU_CONFIGS if a.gpu else CONFIGS):
         def call():
             return stjax.simulate_batch(plant, laws[law], task, dist, horizon=a.steps * 1e-3, dt=1e-3,
                                         backend=backend, transient_s=0.0)
@@ -61,6 +68,11 @@ def main(argv=None):
                "best_s": best, "realisation_steps_per_s": a.batch * a.steps / best,
                "saturation_fraction_mean": float(np.mean(np.asarray(sol.metrics["saturation_fraction"]).sum(-1))),
                "load_avg": machine.load()}
+        finals[(law, backend)] = np.asarray(sol.final_state)
+        if backend == "fast" and (law, "pallas") in finals:
+            ref = finals[(law, "fast")]
+            rec["max_rel_state_vs_fast"] = float(np.max(np.abs(finals[(law, "pallas")] - ref))
+                                                 / max(np.max(np.abs(ref)), 1e-300))
         out["records"].append(rec)
         path.write_text(json.dumps(out, indent=2))
         print(f"{law:12s} {backend:8s} {rec['realisation_steps_per_s']:.3g} realisation-steps/s "

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["INTEGRATORS", "STAGE_FRACTIONS", "RK4_TABLEAU", "integrator_step", "integrator_order"]
+__all__ = ["INTEGRATORS", "STAGE_FRACTIONS", "RK4_TABLEAU", "integrator_step", "integrator_order", "rk4_step"]
 
 _ORDERS = {"euler": 1, "semi_implicit_euler": 1, "rk4": 4, "sdirk2": 2}
 INTEGRATORS = tuple(_ORDERS)
@@ -34,10 +34,64 @@ STAGE_FRACTIONS = {"euler": (0.0,), "semi_implicit_euler": (0.0,), "rk4": (0.0, 
 
 
 # Classic RK4, one row per stage: (time fraction c_j, weight 6 b_j, fraction of dt by which the stage's slope moves
-# the next stage's state, a_{j+1,j}). The general step below, the CPU fast path's stage loop and the GPU kernel's
-# stage loop all read this table; x_next = x + dt/6 * sum_j (6 b_j) k_j.
+# the next stage's state, a_{j+1,j}); x_next = x + dt/6 * sum_j (6 b_j) k_j. Read only by rk4_step, which every
+# engine calls.
 RK4_TABLEAU = ((0.0, 1.0, 0.5), (0.5, 2.0, 0.5), (0.5, 2.0, 1.0), (1.0, 1.0, 0.0))
 _RK4_STAGE_INDEX = (0, 1, 1, 2)  # index of c_j in STAGE_FRACTIONS["rk4"]
+
+
+def _axpy(a, x, y):
+    """``y + a x`` leaf by leaf (``a`` a scalar)."""
+    return jax.tree_util.tree_map(lambda xi, yi: yi + a * xi, x, y)
+
+
+def rk4_step(f, x, t, dt, aux=None, loop=None, coef=None):
+    """One classic RK4 step (:data:`RK4_TABLEAU`) of ``x' = f(x, t)`` over any pytree state ``x``: a realisation's
+    flat vector, a list of batch-minor arrays (the CPU fast path), a GPU block's registers (the kernel).
+
+    ``f(x_stage, t_stage, stage, aux) -> (k, aux)``: the stage's slope (``x``'s structure) and ``aux`` threaded
+    through the stages (what a caller computes at the step start, e.g. the controller's sample from the first
+    stage's mass matrix). ``loop``: ``None`` unrolls the stages (``stage`` is a Python int); ``"scan"`` runs them as
+    a ``lax.scan`` over the table's rows and ``"fori"`` as a ``lax.fori_loop`` (one copy of ``f`` in the program;
+    ``stage`` traced), the coefficients of row ``j`` from ``coef(j) -> (c, w, a)`` (a Pallas kernel cannot capture
+    a constant array; default: the table's rows). Returns ``(x_next, aux)``.
+    """
+    if loop is None:
+        xs, acc = x, None
+        for stage, (c, w, a_next) in enumerate(RK4_TABLEAU):
+            k, aux = f(xs, t if c == 0.0 else t + c * dt, stage, aux)
+            acc = k if stage == 0 else jax.tree_util.tree_map(
+                (lambda s, kk: s + kk) if w == 1.0 else (lambda s, kk, w=w: s + w * kk), acc, k)
+            if a_next:
+                xs = _axpy(a_next * dt, k, x)
+        return _axpy(dt / 6.0, acc, x), aux
+    zeros = jax.tree_util.tree_map(jnp.zeros_like, x)
+
+    def stage_fn(j, c, w, a, xs, acc, aux):
+        k, aux = f(xs, t + c * dt, j, aux)
+        return _axpy(a * dt, k, x), _axpy(w, k, acc), aux
+
+    if loop == "scan":
+        table = jnp.asarray(RK4_TABLEAU, jnp.result_type(t))
+
+        def body(carry, row):
+            j, xs, acc, aux_ = carry
+            xs, acc, aux_ = stage_fn(j, row[0], row[1], row[2], xs, acc, aux_)
+            return (j + 1, xs, acc, aux_), None
+
+        (_, _, acc, aux), _ = jax.lax.scan(body, (jnp.asarray(0), x, zeros, aux), table)
+    elif loop == "fori":
+        coef = coef or (lambda j: tuple(jnp.asarray(RK4_TABLEAU, jnp.result_type(t))[j]))
+
+        def body(j, carry):
+            xs, acc, aux_ = carry
+            c, w, a = coef(j)
+            return stage_fn(j, c, w, a, xs, acc, aux_)
+
+        _, acc, aux = jax.lax.fori_loop(0, len(RK4_TABLEAU), body, (x, zeros, aux))
+    else:
+        raise ValueError(f"rk4_step: `loop` must be None, 'scan' or 'fori', got {loop!r}.")
+    return _axpy(dt / 6.0, acc, x), aux
 
 
 def integrator_order(name: str) -> int:
@@ -58,16 +112,11 @@ def _semi_implicit_euler(f, x, t, dt, split):
 
 
 def _rk4(f, x, t, dt, split=None):
-    xs, acc, aux = x, None, None
-    for stage, ((c, w, a_next), j) in enumerate(zip(RK4_TABLEAU, _RK4_STAGE_INDEX)):
-        k, out = f(xs, t if c == 0.0 else t + c * dt, j)
-        if stage == 0:
-            aux, acc = out, k
-        else:
-            acc = acc + k if w == 1.0 else acc + w * k
-        if a_next:
-            xs = x + (a_next * dt) * k
-    return x + (dt / 6.0) * acc, aux
+    def g(xs, ts, stage, aux):
+        k, out = f(xs, ts, _RK4_STAGE_INDEX[stage])
+        return k, (out if stage == 0 else aux)  # the step start's output
+
+    return rk4_step(g, x, t, dt)
 
 
 def _sdirk2(f, x, t, dt, split=None, newton_iters=1):

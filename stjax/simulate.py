@@ -33,6 +33,7 @@ import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 
+from .closed_loop import hold_update, saturate, state_status
 from .integrators import STAGE_FRACTIONS, integrator_step
 from .metrics import STATUS_NAMES, Status, failure_step, finalize_status, freeze, metrics_finalize, metrics_init
 from .metrics import LOST_TRACKING_BOUND, metrics_update
@@ -139,10 +140,6 @@ def sim_config(*, horizon, dt, controller_mode="sampled", Ts=None, integrator="r
 # The scan
 
 
-def _saturate(tau, tau_max):
-    return jnp.clip(tau, -tau_max, tau_max)
-
-
 def _core(plant, controller, task, disturbance, x0, key, noise_std, cfg: SimConfig, x0_from_table=False):
     n = plant.n_dof
     dtype = x0.dtype
@@ -192,7 +189,7 @@ def _core(plant, controller, task, disturbance, x0, key, noise_std, cfg: SimConf
             def f_flat(Xf, t_, j):
                 x_, c_ = unravel(Xf)
                 out = controller(c_, t_, x_, ref_k[j])
-                tau = _saturate(out.tau, tau_max)
+                tau = saturate(out.tau, tau_max)
                 xd = plant.dynamics(x_, tau, t_, disturbance)
                 return jax.flatten_util.ravel_pytree((xd, out.cstate_dot))[0], (out, tau)
 
@@ -202,7 +199,7 @@ def _core(plant, controller, task, disturbance, x0, key, noise_std, cfg: SimConf
     else:
         def macro(x, c, k, t, ref_k):
             out = controller(c, t, measure(x, k), ref_k)
-            tau = _saturate(out.tau, tau_max)
+            tau = saturate(out.tau, tau_max)
 
             def plant_f(x_, t_, j):
                 return plant.dynamics(x_, tau, t_, disturbance), None
@@ -211,7 +208,7 @@ def _core(plant, controller, task, disturbance, x0, key, noise_std, cfg: SimConf
                 return step(plant_f, x_, t + i * cfg.dt, cfg.dt, split)[0]
 
             x_new = jax.lax.fori_loop(0, cfg.n_sub, sub, x) if cfg.n_sub > 1 else sub(0, x)
-            c_new = jax.tree_util.tree_map(lambda a, b: a + h * b, c, out.cstate_dot)
+            c_new = hold_update(c, h, out.cstate_dot)
             return x_new, c_new, out, tau, ref_k
 
     def body(carry, ref_k):
@@ -223,8 +220,7 @@ def _core(plant, controller, task, disturbance, x0, key, noise_std, cfg: SimConf
         active = status == STATUS_OK
         ws = ws_error(q, refs[0])
         m = metrics_update(m, t, h, e, ws, tau, out.tau, out.sigma, tau_max, _integrator_abs(c, n), cfg, active)
-        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in jax.tree_util.tree_leaves((x_new, c_new))]))
-        inside = jnp.max(jnp.abs(x_new)) <= cfg.state_bound
+        finite, inside = state_status([x_new], jax.tree_util.tree_leaves(c_new), cfg.state_bound, reduce=jnp.all)
         new_status, fail_time, keep = failure_step(status, fail_time, finite, inside, t + h)
         x_next, c_next = freeze(keep, (x_new, c_new), (x, c))
         rec = None

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import stjax
-from stjax.fast_arm import poly_sincos, simulate_arm_st_soa
+from stjax.engines import poly_sincos
 
 
 def _ulp_err(approx, exact, dtype):
@@ -64,8 +64,8 @@ def _run(plant, ctrl, task, dist, x0, **opts):
     # Euler keeps compiles short (the tricks do not depend on the integrator; RK4 is covered by
     # tests/test_montecarlo.py with the default tricks on).
     opts.setdefault("integrator", "euler")
-    return simulate_arm_st_soa(plant, ctrl, task, dist, x0=x0, in_axes=(None, None, 0, None), horizon=0.02,
-                               dt=1e-3, **opts)
+    return stjax.simulate_batch(plant, ctrl, task, dist, x0=x0, in_axes=(None, None, 0, None), backend="fast",
+                                horizon=0.02, dt=1e-3, **opts)
 
 
 PLAIN = dict(sincos="lib", special_disturbance=False, runtime_classic=False, fold=False)
@@ -149,7 +149,7 @@ def test_runtime_classic_powers_and_derivatives(lam, width):
     assert np.all(np.isfinite(np.asarray(d_got)))
 
 
-# ---- folding the arms' exact zeros and ones (fast_arm.fold_spec)
+# ---- folding the arms' exact zeros and ones (stjax.engines.fold_spec)
 
 
 def test_fold_spec_finds_the_exact_constants(arm):

@@ -13,7 +13,12 @@ import pytest
 
 import stjax
 from stjax import montecarlo as mc
-from stjax.pallas_arm import pallas_arm_supported
+from stjax import engines
+
+
+def pallas_arm_supported(plant, controller, disturbance=None, *, in_axes=(None, None, 0, None)):
+    return engines.ENGINES["pallas"].supported(engines.make_problem(plant, controller, None, disturbance,
+                                                                    in_axes=in_axes, horizon=1.0, dt=1.0))
 
 
 def cosine_family(key):

@@ -14,6 +14,8 @@ loop diverge; with ``+`` the sigma-dynamics are the canonical super-twisting
 
 from __future__ import annotations
 
+from typing import Any, Callable, NamedTuple
+
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
@@ -25,12 +27,13 @@ from ..plants.manipulator import (
     mass_matrix,
 )
 from .._checks import check_gain, rk4_stability_check, sampled_pd_check
+from .._math import st_powers, super_twisting
 from .._types import JointGain
 from .base import ControlOutput, Controller, SlidingModeController, SlidingSurface
 from .reaching import SuperTwisting
 
 __all__ = ["ArmSlidingSurface", "PDPlus", "arm_super_twisting", "arm_pd_plus", "rk4_stability_check", "arm_sigma",
-           "arm_acceleration"]
+           "arm_acceleration", "ArmLaw", "ArmReach", "arm_law", "st_reach", "st_command", "vector_sample"]
 
 
 def _as_array(x):
@@ -49,6 +52,132 @@ def arm_acceleration(qdd_ref, ed, u, slope):
     """The joint acceleration whose inverse dynamics is the equivalent control for ``d sigma/dt = u``:
     ``q_ref'' + slope e' - u`` (element-wise)."""
     return qdd_ref + slope * ed - u
+
+
+# --------------------------------------------------------------------------------------------------------------
+# The protocol the batch engines query (stjax.engines): an arm controller that returns an ArmLaw from ``arm_law()``
+# (or, for a SlidingModeController, whose surface does from ``arm_law(reaching_law)``) runs on every engine. The
+# law is written once, as element-wise operations over per-joint sequences; each engine supplies the layout (a
+# realisation's scalars, batch-minor ``(batch,)`` arrays, a GPU block's registers) and the nominal model's
+# rigid-body routines (``model.rnea(v)``: the inverse dynamics at the sample's ``(q, qd)``; ``model.forward(tau)``:
+# ``M(q)^-1 (tau - C qd - G - B qd)``).
+
+
+class ArmReach(NamedTuple):
+    """The model-free part of a sample, per joint (sequences of ``n`` values): tracking error and its rate, the
+    sliding variable, the acceleration ``v`` whose inverse dynamics is the command, and ``dz/dt`` of the integrator
+    (``None`` where the law decides it from the command, as the conditioned law does)."""
+
+    e: Any
+    ed: Any
+    sigma: Any
+    v: Any
+    zdot: Any
+
+
+class ArmLaw(NamedTuple):
+    """What the batch engines need of an arm sliding-mode controller.
+
+    Attributes:
+        nominal: the controller's model of the arm (:class:`~stjax.SerialManipulator`; the engines fold and pack it).
+        gains: name -> scalar or per-joint array (a leading batch axis where the controller is batched): every
+            traced parameter the law reads, which the engines slice per joint and pass back as ``g`` (name ->
+            sequence of ``n`` per-joint values). ``"lam"`` and ``"width"``, where present, are the super-twisting
+            powers' exponent and smoothing width.
+        lam: the powers' exponent (the entry ``gains["lam"]``), or ``None``: -1/2 by construction (classic).
+        reach: ``reach(g, ref, q, qd, z, powers) -> ArmReach``; ``ref = (q_ref, qd_ref, qdd_ref)``, ``powers(sigma,
+            lam, width) -> (s1, s2)`` the engine's form of :func:`stjax._math.st_powers` per joint (``lam=None``:
+            -1/2).
+        command: ``command(g, ref, q, qd, z, r, model) -> (tau_cmd, zdot)``: the unsaturated torque and the
+            integrator's rate.
+    """
+
+    nominal: Any
+    gains: dict
+    lam: Any
+    reach: Callable
+    command: Callable
+
+
+def st_reach(g, ref, q, qd, z, powers) -> ArmReach:
+    """The super-twisting sample's model-free part (arm paper eqs. 12, 20-24): ``sigma = e' + slope e``,
+    ``u = -k1 sig(sigma, 1 + lam) + z``, ``dz/dt = -k2 sig(sigma, 1 + 2 lam)``, ``v = q_ref'' + slope e' - u``."""
+    n = len(q)
+    e, ed, sigma = (list(a) for a in zip(*(arm_sigma(ref[0][i], ref[1][i], q[i], qd[i], g["slope"][i])
+                                           for i in range(n))))
+    s1, s2 = powers(sigma, g.get("lam"), g.get("width"))
+    u, zdot = zip(*(super_twisting(z[i], s1[i], s2[i], g["k1"][i], g["k2"][i]) for i in range(n)))
+    v = [arm_acceleration(ref[2][i], ed[i], u[i], g["slope"][i]) for i in range(n)]
+    return ArmReach(e, ed, sigma, v, list(zdot))
+
+
+def st_command(g, ref, q, qd, z, r: ArmReach, model):
+    """The equivalent control: the nominal inverse dynamics of ``v`` (one Newton-Euler pass)."""
+    return model.rnea(r.v), r.zdot
+
+
+def _st_law(surface, law) -> ArmLaw:
+    gains = dict(k1=law.k1, k2=law.k2, lam=law.lam, slope=surface.slope)
+    if law.smooth_width is not None:
+        gains["width"] = law.smooth_width
+    return ArmLaw(surface.nominal, gains, law.lam, st_reach, st_command)
+
+
+def arm_law(controller) -> tuple[ArmLaw | None, str]:
+    """``(ArmLaw, "")`` if ``controller`` states one (``controller.arm_law()``, or for a sliding-mode controller
+    ``controller.surface.arm_law(controller.reaching_law)``), else ``(None, reason)``."""
+    own = getattr(controller, "arm_law", None)
+    if callable(own):
+        return own(), ""
+    surface, law = getattr(controller, "surface", None), getattr(controller, "reaching_law", None)
+    if surface is None or law is None:
+        return None, f"controller is {type(controller).__name__}, which states no arm sliding-mode law (arm_law)"
+    compose = getattr(surface, "arm_law", None)
+    if not callable(compose):
+        return None, f"surface is {type(surface).__name__}, not one the engines compose (no arm_law)"
+    out = compose(law)
+    if out is None:
+        return None, f"reaching law is {type(law).__name__}, not SuperTwisting"
+    return out, ""
+
+
+class _VectorModel:
+    """The nominal model at one realisation's ``(q, qd)`` for :func:`vector_sample` (vectors, LU solve)."""
+
+    def __init__(self, arm, q, qd):
+        self.arm, self.q, self.qd = arm, q, qd
+
+    def rnea(self, v):
+        return list(inverse_dynamics(self.arm, self.q, self.qd, jnp.stack(v)))
+
+    def forward(self, tau):
+        h = inverse_dynamics(self.arm, self.q, self.qd, jnp.zeros_like(self.q))
+        return list(jnp.linalg.solve(mass_matrix(self.arm, self.q), jnp.stack(tau) - h))
+
+
+def _vector_powers(sigma, lam, width):
+    n = len(sigma)
+    pw = [st_powers(sigma[i], -0.5 if lam is None else _joint(lam, i),
+                    None if width is None else _joint(width, i)) for i in range(n)]
+    return [p[0] for p in pw], [p[1] for p in pw]
+
+
+def _joint(p, i):
+    p = jnp.asarray(p)
+    return p if p.ndim == 0 else p[i]
+
+
+def vector_sample(law: ArmLaw, z, y, refs) -> ControlOutput:
+    """One realisation's sample of ``law`` (what :func:`stjax.simulate` calls through the controller): the law's
+    ``reach`` and ``command`` over the joints of ``(n_dof,)`` vectors."""
+    n = law.nominal.n_dof
+    q, qd = y[:n], y[n:]
+    g = {k: [_joint(v, i) for i in range(n)] for k, v in law.gains.items()}
+    ref = tuple([refs[j][i] for i in range(n)] for j in range(3))
+    ql, qdl, zl = [q[i] for i in range(n)], [qd[i] for i in range(n)], [z[i] for i in range(n)]
+    r = law.reach(g, ref, ql, qdl, zl, _vector_powers)
+    tau, zdot = law.command(g, ref, ql, qdl, zl, r, _VectorModel(law.nominal, q, qd))
+    return ControlOutput(jnp.stack(tau), jnp.stack(zdot), jnp.stack(r.sigma))
 
 
 class ArmSlidingSurface(SlidingSurface):
@@ -77,6 +206,13 @@ class ArmSlidingSurface(SlidingSurface):
         q, qd = y[:n], y[n:]
         ed = refs[1] - qd
         return inverse_dynamics(self.nominal, q, qd, arm_acceleration(refs[2], ed, u, self.slope))
+
+    def arm_law(self, reaching_law) -> ArmLaw | None:
+        """The batch engines' form of this surface with ``reaching_law`` (:class:`ArmLaw`), or ``None`` for a law
+        whose per-joint form it does not know (only the super-twisting family)."""
+        if type(reaching_law) is not SuperTwisting:
+            return None
+        return _st_law(self, reaching_law)
 
 
 def arm_super_twisting(nominal: SerialManipulator, *, k1=63.0, k2=1980.0, slope=2.9, smooth_width=None):

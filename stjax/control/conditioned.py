@@ -26,16 +26,20 @@ model. Per joint the admissible range of ``u_i`` with the other joints' requests
 
 from __future__ import annotations
 
+import functools
+import operator
+
 import equinox as eqx
 import jax.numpy as jnp
 
 from .._checks import check_gain
-from .._math import sig, sign, smooth_sig, smooth_sign
+from .._math import sign, smooth_sign
 from ..plants.manipulator import inverse_dynamics, mass_matrix
-from .arm import ArmSlidingSurface
+from .arm import ArmLaw, ArmReach, ArmSlidingSurface, arm_acceleration, st_reach, vector_sample
 from .base import ControlOutput, Controller
 
-__all__ = ["ConditionedArmST", "arm_conditioned_st", "conditioned_st_condition", "admissible_u_range"]
+__all__ = ["ConditionedArmST", "arm_conditioned_st", "conditioned_st_condition", "admissible_u_range",
+           "conditioned_rate", "cst_command"]
 
 
 def _split(surface, y, refs):
@@ -56,6 +60,35 @@ def admissible_u_range(surface: ArmSlidingSurface, u, y, refs, tau_max):
     return a - (tau_max - r) / d, a + (tau_max + r) / d
 
 
+def conditioned_rate(g, ref, z, r: ArmReach, tau_cmd, model):
+    """The conditioned integrator's ``dz/dt`` per joint (element-wise over per-joint sequences; the engines' and
+    :func:`stjax.simulate`'s one definition): ``-k2 sign(sigma)`` where no joint's command exceeds the limit, else
+    ``-k2 sign(z - u_r)`` with ``u_r = a - M^-1 (sat(tau) - h)`` the control the saturated torque realises on the
+    nominal model (``a`` the acceleration at ``u = 0``; ``model.forward``: one solve with the nominal ``M(q)``).
+    Unsaturated it is exactly the plain law (``sign(sigma)``), not ``sign(z - u_r)``, which differs from it by
+    rounding."""
+    n = len(z)
+    k2, lim, width = g["k2"], g["tau_max"], g.get("width")
+    sgn = (lambda x, i: sign(x)) if width is None else (lambda x, i: smooth_sign(x, width[i]))
+    tau_sat = [jnp.clip(tau_cmd[i], -lim[i], lim[i]) for i in range(n)]
+    saturated = functools.reduce(operator.or_, [jnp.abs(tau_cmd[i]) > lim[i] for i in range(n)])
+    qdd_r = model.forward(tau_sat)
+    u_r = [arm_acceleration(ref[2][i], r.ed[i], 0.0, g["slope"][i]) - qdd_r[i] for i in range(n)]
+    return [-k2[i] * jnp.where(saturated, sgn(z[i] - u_r[i], i), sgn(r.sigma[i], i)) for i in range(n)]
+
+
+def cst_reach(g, ref, q, qd, z, powers) -> ArmReach:
+    """The conditioned law's model-free part: the plain law's ``u`` (exponent -1/2); ``dz/dt`` is left to
+    :func:`cst_command`."""
+    return st_reach(g, ref, q, qd, z, powers)._replace(zdot=None)
+
+
+def cst_command(g, ref, q, qd, z, r: ArmReach, model):
+    """The command (nominal inverse dynamics of ``v``) and the conditioned rate (:func:`conditioned_rate`)."""
+    tau = model.rnea(r.v)
+    return tau, conditioned_rate(g, ref, z, r, tau, model)
+
+
 class ConditionedArmST(Controller):
     """The arm's super-twisting controller with the conditioned integrator (module docstring).
 
@@ -74,7 +107,6 @@ class ConditionedArmST(Controller):
     k2: object = eqx.field(converter=jnp.asarray)
     tau_max: object = eqx.field(converter=jnp.asarray, default=2.5)
     smooth_width: object = None
-    lam = -0.5  # the exponent (a class constant: the conditioned law is the classic super-twisting one)
 
     def __check_init__(self):
         check_gain("ConditionedArmST", "k1", self.k1)
@@ -84,21 +116,16 @@ class ConditionedArmST(Controller):
     def init(self, y0, refs0):
         return jnp.zeros((self.surface.nominal.n_dof,), jnp.result_type(y0))
 
+    def arm_law(self) -> ArmLaw:
+        """The batch engines' form of the law (:class:`stjax.control.arm.ArmLaw`): exponent -1/2, the
+        conditioned rate decided from the command."""
+        gains = dict(k1=self.k1, k2=self.k2, slope=self.surface.slope, tau_max=self.tau_max)
+        if self.smooth_width is not None:
+            gains["width"] = self.smooth_width
+        return ArmLaw(self.surface.nominal, gains, None, cst_reach, cst_command)
+
     def __call__(self, cstate, t, y, refs) -> ControlOutput:
-        z = cstate
-        s = self.surface.value(t, y, refs)
-        w = self.smooth_width
-        sq = sig(s, 0.5) if w is None else smooth_sig(s, 0.5, w)
-        sgn = sign if w is None else (lambda x: smooth_sign(x, w))
-        u = -self.k1 * sq + z
-        a, M, h = _split(self.surface, y, refs)
-        tau = M @ (a - u) + h
-        tau_sat = jnp.clip(tau, -self.tau_max, self.tau_max)
-        saturated = jnp.any(jnp.abs(tau) > self.tau_max)
-        u_r = a - jnp.linalg.solve(M, tau_sat - h)
-        # Unsaturated: exactly the plain law (sign(sigma)), not sign(z - u_r), which differs from it by rounding.
-        z_dot = -self.k2 * jnp.where(saturated, sgn(z - u_r), sgn(s))
-        return ControlOutput(tau, z_dot, s)
+        return vector_sample(self.arm_law(), cstate, y, refs)
 
 
 def arm_conditioned_st(nominal, *, k1=63.0, k2=1980.0, slope=2.9, tau_max=2.5, smooth_width=None):

@@ -21,15 +21,14 @@ from ._options import KernelOptions as KernelOptions
 from ._options import Problem as Problem
 from ._options import exponent_form as exponent_form
 from ._options import make_problem as make_problem
-from ._options import st_law as st_law
 from ._scalar import poly_sincos as poly_sincos
 
 ENGINES = {m.NAME: m for m in (cpu_fast, gpu_kernel, generic)}
 BACKENDS = ("auto",) + tuple(ENGINES)
 
 __all__ = ["ENGINES", "BACKENDS", "Problem", "make_problem", "select_engine", "options_for", "simulate_batch",
-           "FastOptions", "KernelOptions", "GenericOptions", "Exponent", "exponent_form", "st_law", "fold_spec",
-           "poly_sincos"]
+           "FastOptions", "KernelOptions", "GenericOptions", "Exponent", "exponent_form", "fold_spec",
+           "poly_sincos", "chunk_options"]
 
 
 def select_engine(problem: Problem, backend: str = "auto", *, prefer_kernel: bool = False) -> str:
@@ -51,6 +50,15 @@ def select_engine(problem: Problem, backend: str = "auto", *, prefer_kernel: boo
     return "generic"
 
 
+def chunk_options(engine, plant, controller, plant_fn, opts):
+    """The engine's options object for a compiled Monte Carlo chunk function, from keyword options ``opts``
+    (:func:`options_for`) and what the engine must learn of the concrete values before the chunk function traces
+    them (its module's ``chunk_options``, where it has one: the fold specification, the exponent's form, ...)."""
+    o = options_for(engine, controller, **opts)
+    prepare = getattr(ENGINES[engine], "chunk_options", None)
+    return o if prepare is None else prepare(o, plant, controller, plant_fn, opts)
+
+
 def options_for(engine: str, controller=None, **kwargs):
     """The engine's options object from keyword options: its own fields (others' are ignored, so one set of
     keywords serves every engine), and the exponent's form also from ``classic`` (True: -1/2; False: pow; None:
@@ -61,7 +69,7 @@ def options_for(engine: str, controller=None, **kwargs):
     if "exponent" in names and "exponent" not in fields and ("classic" in kwargs or "runtime_classic" in kwargs):
         classic, rt = kwargs.get("classic"), kwargs.get("runtime_classic", True)
         if classic is not None or not rt:
-            fields["exponent"] = exponent_form(st_law(controller), classic, rt)
+            fields["exponent"] = exponent_form(controller, classic, rt)
     return cls(**fields)
 
 

@@ -57,12 +57,22 @@ def _arm_fold(arm, batched):
     return tuple(out)
 
 
+def nominal_arm(controller):
+    """The controller's model of the arm, from the law it states (:func:`stjax.control.arm.arm_law`)."""
+    from ..control.arm import arm_law
+
+    law, why = arm_law(controller)
+    if law is None:
+        raise ValueError(f"stjax.engines: {why}.")
+    return law.nominal
+
+
 def fold_spec(plant, controller, in_axes=(None, None, 0, None)):
     """The static fold specification ``(plant's arm, controller's nominal arm)`` for concrete parameters (either
     part ``None`` where its values are traced or ``plant`` is None). :func:`stjax.monte_carlo` computes it on the
     host and passes it to the batch engines as ``fold=``."""
     p = None if plant is None else _arm_fold(plant.arm, in_axes[0] == 0)
-    c = _arm_fold(controller.surface.nominal, in_axes[1] == 0)
+    c = _arm_fold(nominal_arm(controller), in_axes[1] == 0)
     return (p, c)
 
 
@@ -128,7 +138,7 @@ def same_arm(plant, controller, in_axes=(None, None, 0, None)):
     parameter (and neither is batched) / are not; ``None``: not concrete (traced)."""
     if in_axes[0] is not None or in_axes[1] is not None:
         return False
-    return concretely_equal(plant.arm, controller.surface.nominal)
+    return concretely_equal(plant.arm, nominal_arm(controller))
 
 
 

@@ -27,17 +27,24 @@ class Exponent(enum.Enum):
     RUNTIME = "runtime"  # a traced exponent: one uniform run-time branch between the two per step
 
 
-def st_law(controller):
-    """What holds a super-twisting controller's ``k1``, ``k2``, ``lam`` and ``smooth_width``: its reaching law, or
-    the conditioned controller itself (:class:`~stjax.control.conditioned.ConditionedArmST`, exponent -1/2)."""
-    return getattr(controller, "reaching_law", controller)
+def _exponent(law):
+    """The super-twisting powers' exponent of a controller (its :class:`~stjax.control.arm.ArmLaw`'s ``lam``) or of
+    anything with a ``lam`` (a reaching law); -1/2 for a law that fixes it (``lam=None``)."""
+    if not hasattr(law, "lam"):
+        from ..control.arm import arm_law
+
+        found, why = arm_law(law)
+        if found is None:
+            raise ValueError(f"the exponent's form: {why}.")
+        law = found
+    return -0.5 if law.lam is None else law.lam
 
 
 def exponent_form(law, classic=None, runtime=True) -> Exponent:
-    """The exponent's form from the reaching law's ``lam``: ``classic=None`` from its value (``RUNTIME`` if it is
-    traced and ``runtime``, else ``POW``); ``True`` vouches for -1/2 (a ``ValueError`` if it is concretely not);
-    ``False``: ``POW``."""
-    lam = concrete(law.lam)
+    """The exponent's form from the exponent ``lam`` of ``law`` (a controller, its :class:`~stjax.control.arm.ArmLaw`
+    or a reaching law): ``classic=None`` from its value (``RUNTIME`` if it is traced and ``runtime``, else
+    ``POW``); ``True`` vouches for -1/2 (a ``ValueError`` if it is concretely not); ``False``: ``POW``."""
+    lam = concrete(_exponent(law))
     known = None if lam is None else bool(np.all(lam == -0.5))
     if classic is None:
         if known is None:

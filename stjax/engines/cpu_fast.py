@@ -8,13 +8,14 @@ Here every quantity of the recursion is one array of shape ``(batch,)`` (or a sc
 the realisation), so every operation is a wide element-wise operation that XLA fuses and vectorises; the arms'
 exact zeros and ones are folded at trace time (:func:`stjax.engines.fold_spec`).
 
-The loop is the same mathematics as the general engine's (the same surface, super-twisting powers, equivalent
-control, saturation, zero-order hold, RK4 tableau, metrics and failure step, each called from one place), in a
-different order of operations: it agrees with ``jax.vmap(simulate)`` to rounding (tests/test_engines.py). Supported:
-:class:`~stjax.ManipulatorPlant`, an :class:`~stjax.ArmSlidingSurface` with a :class:`~stjax.SuperTwisting` law
-or the conditioned super-twisting controller (:class:`~stjax.control.conditioned.ConditionedArmST`), any
-disturbance pytree, RK4 or Euler, no measurement noise, no trajectory recording. Measurements:
-docs/performance.md.
+The engine holds only the layout, the packing and the driver loop: the controller's sample is the law's own
+(:class:`stjax.control.arm.ArmLaw`: ``reach`` and ``command``, the one definition :func:`stjax.simulate` also runs),
+the saturation, hold update and status test are :mod:`stjax.closed_loop`'s, the plant step
+:func:`stjax.integrators.rk4_step`, the metrics :mod:`stjax.metrics`; it agrees with ``jax.vmap(simulate)`` to
+rounding (tests/test_engines.py). Supported: :class:`~stjax.ManipulatorPlant` under any controller that states an
+:class:`~stjax.control.arm.ArmLaw` (:func:`stjax.control.arm.arm_law`: the arm's plain and conditioned
+super-twisting), any disturbance pytree, RK4 or Euler, no measurement noise, no trajectory recording.
+Measurements: docs/performance.md.
 """
 
 from __future__ import annotations
@@ -27,24 +28,21 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._math import sign, smooth_sign, st_powers, super_twisting
-from ..control.arm import ArmSlidingSurface, arm_acceleration, arm_sigma
-from ..control.base import SlidingModeController
-from ..control.conditioned import ConditionedArmST
-from ..control.reaching import SuperTwisting
-from ..disturbances import CosineStateDisturbance
-from ..integrators import RK4_TABLEAU
+from .._math import st_powers
+from ..closed_loop import hold_update, saturate, state_status
+from ..control.arm import arm_law
+from ..disturbances import CosineStateDisturbance, NoDisturbance
+from ..integrators import rk4_step
 from ..metrics import failure_step, finalize_status, freeze, metrics_finalize, metrics_init, metrics_update
-from ..disturbances import NoDisturbance
 from ..plants.base import ManipulatorPlant
 from ..simulate import STATUS_OK, Solution
 from ..tasks import time_derivatives
 from ._fold import _cast, _fold_arm, _per_joint, _to_minor, fold_spec
-from ._options import Exponent, FastOptions, Problem, exponent_form, st_law
+from ._options import Exponent, FastOptions, Problem, exponent_form
 from ._rigid_body import _cholesky_solve, _dot, _forward_dynamics, _kinematics, _mass_matrix, _materialize, _rnea
 from ._scalar import _sincos, _sub, _vsub
 
-__all__ = ["supported", "run", "arm_st_supported"]
+__all__ = ["supported", "run", "arm_st_supported", "chunk_options"]
 
 NAME = "fast"
 OPTIONS = FastOptions
@@ -52,18 +50,13 @@ _INTEGRATORS = ("rk4", "euler")
 
 
 def arm_st_supported(plant, controller, cfg) -> tuple[bool, str]:
-    """Whether the loop is the arm's sampled super-twisting loop (plain or conditioned) that the fast path
-    computes."""
+    """Whether the loop is a sampled arm loop under a law that states its per-joint form
+    (:func:`stjax.control.arm.arm_law`: plain and conditioned super-twisting), which the fast path computes."""
     if type(plant) is not ManipulatorPlant:
         return False, f"plant is {type(plant).__name__}, not ManipulatorPlant"
-    if type(controller) is not ConditionedArmST:
-        if not isinstance(controller, SlidingModeController):
-            return False, (f"controller is {type(controller).__name__}, not a SlidingModeController or "
-                           "ConditionedArmST")
-        if type(controller.reaching_law) is not SuperTwisting:
-            return False, f"reaching law is {type(controller.reaching_law).__name__}, not SuperTwisting"
-    if type(controller.surface) is not ArmSlidingSurface:
-        return False, f"surface is {type(controller.surface).__name__}, not ArmSlidingSurface"
+    law, why = arm_law(controller)
+    if law is None:
+        return False, why
     if cfg.continuous:
         return False, "controller_mode is not 'sampled'"
     if cfg.integrator not in _INTEGRATORS:
@@ -72,7 +65,7 @@ def arm_st_supported(plant, controller, cfg) -> tuple[bool, str]:
         return False, "measurement noise"
     if cfg.record_every:
         return False, "trajectory recording"
-    if np.shape(plant.arm.d)[-1] != np.shape(controller.surface.nominal.d)[-1]:
+    if np.shape(plant.arm.d)[-1] != np.shape(law.nominal.d)[-1]:
         return False, "plant and controller have different numbers of joints"
     return True, ""
 
@@ -112,19 +105,44 @@ def run(problem: Problem, options: FastOptions = FastOptions()) -> Solution:
     batch_checks("fast path", problem)
     if options.sincos not in ("poly", "lib"):
         raise ValueError(f"fast path: `sincos` must be 'poly' or 'lib', got {options.sincos!r}.")
-    law = st_law(problem.controller)
-    exponent = options.exponent or exponent_form(law)
-    if exponent is Exponent.CLASSIC:
-        exponent_form(law, classic=True)  # refuses a concrete lam other than -1/2
+    exponent = resolve_exponent(options.exponent, problem.controller)
     resolved = dataclasses.replace(options, exponent=exponent, fold=resolve_fold(
         options.fold, problem.plant, problem.controller, problem.in_axes))
     return _core_jit(problem, resolved)
 
 
+def resolve_exponent(option, controller) -> Exponent:
+    """The ``exponent`` option -> the form the engine compiles (``None``: from the law's exponent; ``CLASSIC``
+    refuses a concrete exponent other than -1/2)."""
+    exponent = option or exponent_form(controller)
+    if exponent is Exponent.CLASSIC:
+        exponent_form(controller, classic=True)
+    return exponent
+
+
+def chunk_options(options, plant, controller, plant_fn, opts):
+    """``options`` completed with what the engine must know of the concrete values before a Monte Carlo chunk
+    function traces them (:func:`stjax.engines.chunk_options`): the fold specification (the plant's part only
+    without ``plant_fn``, whose realisations may move any parameter off zero), unless ``opts`` sets ``fold``; the
+    exponent's form (from the concrete exponent unless ``opts`` sets ``classic``; ``classic=None``: a run-time
+    branch)."""
+    changes = {}
+    if opts.get("fold", True) is True:
+        changes["fold"] = fold_spec(None if plant_fn is not None else plant, controller)
+    if "classic" not in opts and options.exponent is None:
+        changes["exponent"] = exponent_form(controller)
+    elif opts.get("classic", 0) is None and opts.get("runtime_classic", True):
+        changes["exponent"] = Exponent.RUNTIME
+    return dataclasses.replace(options, **changes)
+
+
 def st_powers_joints(sl, lams, widths, exponent: Exponent):
     """:func:`stjax._math.st_powers` of the joints' ``s`` in ``sl`` in the given form, with derivatives (also
     w.r.t. ``lam``) of the ``pow`` form: ``CLASSIC`` compiles only sqrt/sign, ``RUNTIME`` tests at run time whether
-    every exponent is -1/2 (one ``lax.cond`` per step instead of ``2 n`` ``pow`` per realisation)."""
+    every exponent is -1/2 (one ``lax.cond`` per step instead of ``2 n`` ``pow`` per realisation). ``lams=None``:
+    a law whose exponent is -1/2 by construction."""
+    if lams is None:
+        lams, exponent = [-0.5] * len(sl), Exponent.CLASSIC
     if exponent is Exponent.POW:
         return _powers(sl, lams, widths, False)
     return _powers_no_pow(sl, lams, widths, exponent is Exponent.CLASSIC)
@@ -187,30 +205,45 @@ def initial_state_rows(refs0, x0, xax, dtype, n, B):
     return x0m.astype(dtype)
 
 
+class _NominalModel:
+    """The controller's model at the sample's ``(q, qd)`` over batch-minor arrays, what an
+    :class:`~stjax.control.arm.ArmLaw` asks of an engine: ``rnea(v)`` and ``forward(tau)``, on one kinematics pass
+    (the fusion cuts of ``_materialize`` as measured, docs/performance.md)."""
+
+    def __init__(self, arm, q, qd, one, sincos, rsqrt=False):
+        self.arm, self.qd, self.one, self.rsqrt = arm, qd, one, rsqrt
+        self.kin = _kinematics(arm, q, one, sincos=sincos)
+
+    def rnea(self, v):
+        return _materialize(_rnea(self.arm, self.kin, self.qd, v), self.one)
+
+    def forward(self, tau):
+        bias = _rnea(self.arm, self.kin, self.qd, None)
+        M, bias = _materialize((_mass_matrix(self.arm, self.kin), bias), self.one)
+        return _materialize(_cholesky_solve(M, [_sub(t, b) for t, b in zip(tau, bias)], self.rsqrt), self.one)
+
+
 def _core(problem: Problem, opts: FastOptions):
     cfg, B, dtype = problem.config, problem.batch_size, problem.dtype
     plant, controller = problem.plant, problem.controller
     pax, cax, dax, xax = problem.in_axes
     fold = opts.fold
+    law, _ = arm_law(controller)
     arm = _fold_arm(_cast(_to_minor(plant.arm, pax == 0), dtype), fold[0], pax == 0)
     tau_max = _cast(_to_minor(plant.tau_max, pax == 0), dtype)
-    surface = controller.surface
-    conditioned = type(controller) is ConditionedArmST
-    law = st_law(controller)  # the conditioned controller holds its gains itself (exponent -1/2)
-    nom = _fold_arm(_cast(_to_minor(surface.nominal, cax == 0), dtype), fold[1], cax == 0)
+    nom = _fold_arm(_cast(_to_minor(law.nominal, cax == 0), dtype), fold[1], cax == 0)
     n = int(np.shape(plant.arm.d)[-1])  # also for a batched plant, whose d is (batch, n_dof)
     cb = cax == 0
     joints = lambda p: [_per_joint(_cast(_to_minor(p, cb), dtype), i, cb) for i in range(n)]  # noqa: E731
-    slope, k1, k2 = (joints(p) for p in (surface.slope, law.k1, law.k2))
-    lam = [-0.5] * n if conditioned else joints(law.lam)
-    width = None if law.smooth_width is None else joints(law.smooth_width)
-    # The limit the conditioned integrator assumes (the controller's; it should be the plant's).
-    cond_lim = joints(controller.tau_max) if conditioned else None
+    g = {k: joints(v) for k, v in law.gains.items()}
     dist = _cast(_to_minor(problem.disturbance, dax == 0), dtype)
     h = cfg.dt * cfg.n_sub
     sincos = opts.sincos
     tau_lim = [jnp.asarray(tau_max)[i] if jnp.ndim(tau_max) else tau_max for i in range(n)]
     F = _disturbance_fn(problem.disturbance, dist, dax, n, opts)
+
+    def powers(sigma, lam, width):
+        return st_powers_joints(sigma, lam, width, opts.exponent)
 
     # References: one table for the whole batch (the task is shared).
     ts = cfg.t0 + jnp.arange(cfg.n_macro, dtype=dtype) * h
@@ -228,25 +261,10 @@ def _core(problem: Problem, opts: FastOptions):
         if cfg.integrator == "euler":
             xd = plant_f(xl, t, tau, one)
             return [x + d * v for x, v in zip(xl, xd)]
-        if opts.stage_loop:
-            # The four stages as a loop over the tableau: one copy of the dynamics in the compiled program instead
-            # of four (compile time / 4; the loop costs little at large batch).
-            coef = jnp.asarray(RK4_TABLEAU, jnp.result_type(t))
-
-            def stage(carry, c):
-                xs_, acc = carry
-                k_ = plant_f(list(xs_), t + c[0] * d, tau, one)
-                acc = [a_ + c[1] * kk for a_, kk in zip(acc, k_)]
-                xs_ = [x + (c[2] * d) * kk for x, kk in zip(xl, k_)]
-                return (jnp.stack(xs_), acc), None
-
-            (_, acc), _ = jax.lax.scan(stage, (jnp.stack(xl), [jnp.zeros_like(xl[0])] * len(xl)), coef)
-            return [x + (d / 6.0) * a_ for x, a_ in zip(xl, acc)]
-        ks, xs_ = [], xl
-        for c, _, a_next in RK4_TABLEAU:
-            ks.append(plant_f(xs_, t if c == 0.0 else t + c * d, tau, one))
-            xs_ = [x + (a_next * d) * k for x, k in zip(xl, ks[-1])]
-        return [x + (d / 6.0) * (a + 2.0 * b + 2.0 * c + e) for x, a, b, c, e in zip(xl, *ks)]
+        # stage_loop: the four stages as a scan over the tableau, one copy of the dynamics in the compiled program
+        # instead of four (compile time / 4; the loop costs little at large batch).
+        return rk4_step(lambda xs_, ts_, j, aux: (plant_f(list(xs_), ts_, tau, one), aux), list(xl), t, d,
+                        loop="scan" if opts.stage_loop else None)[0]
 
     def body(carry, ref_k):
         x, zs, m, status, fail_time, k = carry
@@ -256,17 +274,11 @@ def _core(problem: Problem, opts: FastOptions):
         xl = [x[i] for i in range(2 * n)]
         q, qd = xl[:n], xl[n:]
         zl = [zs[i] for i in range(n)]
-        # Controller at the sample instant (sampled mode, no noise).
-        e, ed, sigma = zip(*(arm_sigma(ref_k[0, i], ref_k[1, i], q[i], qd[i], slope[i]) for i in range(n)))
-        s1s, s2s = st_powers_joints(list(sigma), lam, width, opts.exponent)
-        u, zdot = zip(*(super_twisting(zl[i], s1s[i], s2s[i], k1[i], k2[i]) for i in range(n)))
-        kin_nom = _kinematics(nom, q, one, sincos=sincos)
-        v = [arm_acceleration(ref_k[2, i], ed[i], u[i], slope[i]) for i in range(n)]
-        tau_cmd = _materialize(_rnea(nom, kin_nom, qd, v), one)
-        tau = [jnp.clip(tau_cmd[i], -tau_lim[i], tau_lim[i]) for i in range(n)]
-        if conditioned:
-            zdot = _conditioned_zdot(nom, kin_nom, q, qd, ref_k, ed, sigma, zl, tau_cmd, k2, slope, width,
-                                     cond_lim, one, B)
+        ref = tuple([ref_k[j, i] for i in range(n)] for j in range(3))
+        # The controller at the sample instant (sampled mode, no noise): the law's one definition.
+        r = law.reach(g, ref, q, qd, zl, powers)
+        tau_cmd, zdot = law.command(g, ref, q, qd, zl, r, _NominalModel(nom, q, qd, one, sincos))
+        tau = [saturate(tau_cmd[i], tau_lim[i]) for i in range(n)]
 
         def sub(i, xl_):
             return integrate(xl_, t + i * cfg.dt, tau, one)
@@ -276,18 +288,17 @@ def _core(problem: Problem, opts: FastOptions):
                                                 jnp.stack(xl)))
         else:
             x_new = jnp.stack(sub(0, xl))
-        z_new = jnp.stack([zl[i] + h * zdot[i] for i in range(n)])
+        z_new = jnp.stack(hold_update(zl, h, zdot))
         # Metrics (the shared update, batch-minor).
         kin_pl = _kinematics(arm, q, one, with_inertia=False, sincos=sincos)
-        kin_ref = _kinematics(arm, [ref_k[0, i] for i in range(n)], with_inertia=False)
+        kin_ref = _kinematics(arm, ref[0], with_inertia=False)
         dp = _vsub(kin_pl.o[-1], kin_ref.o[-1])
         ws = jnp.broadcast_to(jnp.sqrt(_dot(dp, dp)), (B,))
         active = status == STATUS_OK
         stack = lambda xs_: jnp.stack([jnp.broadcast_to(a, (B,)) for a in xs_])  # noqa: E731
-        m = metrics_update(m, t, h, stack(e), ws, stack(tau), stack(tau_cmd), stack(sigma), stack(tau_lim),
+        m = metrics_update(m, t, h, stack(r.e), ws, stack(tau), stack(tau_cmd), stack(r.sigma), stack(tau_lim),
                            jnp.abs(zs), cfg, active)
-        finite = jnp.all(jnp.isfinite(x_new), axis=0) & jnp.all(jnp.isfinite(z_new), axis=0)
-        inside = jnp.max(jnp.abs(x_new), axis=0) <= cfg.state_bound
+        finite, inside = state_status(list(x_new), list(z_new), cfg.state_bound)
         new_status, fail_time, keep = failure_step(status, fail_time, finite, inside, t + h)
         x_next, z_next = freeze(keep, (x_new, z_new), (x, zs))
         return (x_next, z_next, m, new_status, fail_time, k + 1), None
@@ -315,23 +326,6 @@ def _core(problem: Problem, opts: FastOptions):
     metrics = metrics_finalize(m, h, cfg, True)
     metrics = jax.tree_util.tree_map(lambda a: jnp.moveaxis(a, -1, 0), metrics)
     return Solution(metrics, status, fail_time, jnp.moveaxis(x, -1, 0), jnp.moveaxis(zs, -1, 0), None)
-
-
-def _conditioned_zdot(nom, kin_nom, q, qd, ref_k, ed, sigma, zl, tau_cmd, k2, slope, width, tau_lim, one, B):
-    """The conditioned integrator's ``dz/dt`` per joint (:class:`~stjax.control.conditioned.ConditionedArmST`):
-    ``-k2 sign(sigma)`` where no joint's command exceeds the limit, else ``-k2 sign(z - u_r)`` with
-    ``u_r = a - M^-1 (sat(tau) - h)`` the control the saturated torque realises on the nominal model (``a`` the
-    acceleration at ``u = 0``; one Cholesky solve on the nominal ``M(q)`` of the kinematics already computed)."""
-    n = len(q)
-    sgn_i = (lambda x, i: sign(x)) if width is None else (lambda x, i: smooth_sign(x, width[i]))
-    tau_sat = [jnp.clip(tau_cmd[i], -tau_lim[i], tau_lim[i]) for i in range(n)]
-    saturated = jnp.any(jnp.stack([jnp.broadcast_to(jnp.abs(tau_cmd[i]) > tau_lim[i], (B,)) for i in range(n)]),
-                        axis=0)
-    bias = _rnea(nom, kin_nom, qd, None)
-    M, bias = _materialize((_mass_matrix(nom, kin_nom), bias), one)
-    qdd_r = _materialize(_cholesky_solve(M, [_sub(t, b) for t, b in zip(tau_sat, bias)]), one)
-    u_r = [arm_acceleration(ref_k[2, i], ed[i], 0.0, slope[i]) - qdd_r[i] for i in range(n)]
-    return [-k2[i] * jnp.where(saturated, sgn_i(zl[i] - u_r[i], i), sgn_i(sigma[i], i)) for i in range(n)]
 
 
 _core_jit = eqx.filter_jit(_core)

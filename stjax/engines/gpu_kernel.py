@@ -9,7 +9,11 @@ engine's (the same scalar rigid-body routines, surface, super-twisting powers, R
 failure step, each called from one place). ``interpret=True`` runs the same kernel through Pallas's interpreter on
 any back end, which is how the tests check it on a CPU.
 
-Supported: what the fast path supports, with the plant shared by the batch (``in_axes[0] is None``) and the
+The kernel holds only the layout (packing into one shared vector and per-realisation rows, unpacking into
+registers) and the driver loop: the controller's sample is the law's own (:class:`stjax.control.arm.ArmLaw`), the
+saturation, hold update and status test :mod:`stjax.closed_loop`'s, the plant step
+:func:`stjax.integrators.rk4_step`. Supported: what the fast path supports (every law that states an ``ArmLaw``:
+plain and conditioned super-twisting), with the plant shared by the batch (``in_axes[0] is None``) and the
 disturbance either none or a :class:`stjax.CosineStateDisturbance` (shared or per realisation). Forward
 simulation only (no automatic differentiation through the kernel).
 """
@@ -23,20 +27,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._math import st_powers, super_twisting
-from ..control.arm import arm_acceleration, arm_sigma
-from ..control.base import SlidingModeController
-from ..disturbances import CosineStateDisturbance
-from ..integrators import RK4_TABLEAU
+from .._math import st_powers
+from ..closed_loop import hold_update, saturate, state_status
+from ..control.arm import arm_law
+from ..disturbances import CosineStateDisturbance, NoDisturbance
+from ..integrators import RK4_TABLEAU, rk4_step
 from ..metrics import SHARED_FIELDS, MetricsState, failure_step, finalize_status, freeze, initial_value
 from ..metrics import metrics_finalize
 from ..metrics import metrics_update
-from ..disturbances import NoDisturbance
 from ..simulate import STATUS_OK, Solution
 from ..tasks import time_derivatives
 from . import cpu_fast
 from ._fold import ARM_FIELDS, _arm_view, concretely_equal, same_arm
-from ._options import Exponent, KernelOptions, Problem, exponent_form
+from ._options import Exponent, KernelOptions, Problem
 from ._rigid_body import _cholesky_solve, _forward_dynamics, _kinematics, _mass_matrix, _rnea
 from ._scalar import _sincos, _sub
 
@@ -52,8 +55,6 @@ def supported(problem: Problem) -> tuple[bool, str]:
     ok, why = cpu_fast.supported(problem)
     if not ok:
         return ok, why
-    if not isinstance(problem.controller, SlidingModeController):
-        return False, "the conditioned super-twisting law is not in the kernel (the CPU fast path has it)"
     if problem.in_axes[0] is not None:
         return False, "the plant is batched (the kernel takes one plant for the whole batch)"
     d = problem.disturbance
@@ -101,6 +102,16 @@ def resolve_same_arm(option, plant, controller, in_axes):
     return bool(option)
 
 
+def chunk_options(options, plant, controller, plant_fn, opts):
+    """The fast path's (:func:`stjax.engines.cpu_fast.chunk_options`) and whether the plant's arm is the
+    controller's model (``same_arm``; never with ``plant_fn``), unless ``opts`` sets it."""
+    options = cpu_fast.chunk_options(options, plant, controller, plant_fn, opts)
+    if "same_arm" not in opts:
+        options = dataclasses.replace(
+            options, same_arm=False if plant_fn is not None else bool(same_arm(plant, controller)))
+    return options
+
+
 def run(problem: Problem, options: KernelOptions = KernelOptions()) -> Solution:
     """A batch of arm super-twisting closed loops in one Pallas kernel; returns a batch-major
     :class:`stjax.Solution` as the fast path does."""
@@ -113,14 +124,12 @@ def run(problem: Problem, options: KernelOptions = KernelOptions()) -> Solution:
         raise ValueError(f"gpu kernel: `sincos` must be 'poly' or 'lib', got {options.sincos!r}.")
     cpu_fast.batch_checks("gpu kernel", problem)
     plant, controller, in_axes = problem.plant, problem.controller, problem.in_axes
-    exponent = options.exponent or exponent_form(controller.reaching_law)
-    if exponent is Exponent.CLASSIC:
-        exponent_form(controller.reaching_law, classic=True)  # refuses a concrete lam other than -1/2
+    exponent = cpu_fast.resolve_exponent(options.exponent, controller)
     resolved = dataclasses.replace(
         options, exponent=exponent, sincos="poly-floor" if options.sincos == "poly" else "lib",
         same_arm=resolve_same_arm(options.same_arm, plant, controller, in_axes),
         fold=cpu_fast.resolve_fold(options.fold, plant, controller, in_axes))
-    same_kin = _same_kinematics(plant.arm, controller.surface.nominal) and in_axes[1] is None
+    same_kin = _same_kinematics(plant.arm, arm_law(controller)[0].nominal) and in_axes[1] is None
     return _pallas_jit(problem, resolved, same_kin)
 
 
@@ -140,8 +149,7 @@ def _pallas_core(problem: Problem, opts: KernelOptions, same_kin: bool):
     _, cax, dax, xax = problem.in_axes
     n = int(np.shape(plant.arm.d)[-1])
     h = cfg.dt * cfg.n_sub
-    surface, law = controller.surface, controller.reaching_law
-    smooth = law.smooth_width is not None
+    law, _ = arm_law(controller)
     no_dist = isinstance(disturbance, NoDisturbance)
 
     # ---- pack: shared scalars into one vector, per-realisation values into rows of one (rows, batch) array
@@ -165,21 +173,18 @@ def _pallas_core(problem: Problem, opts: KernelOptions, same_kin: bool):
         shape = np.shape(getattr(plant.arm, k))
         add_shared("arm." + k, getattr(plant.arm, k), shape)
         # A batched controller (a sweep built by vmap) carries a batched nominal model: one row per entry.
-        (add_per if cax == 0 else add_shared)("nom." + k, getattr(surface.nominal, k), shape)
+        (add_per if cax == 0 else add_shared)("nom." + k, getattr(law.nominal, k), shape)
     # The link twists' cosines and sines, once, outside the kernel.
-    for part, arm_, batched in (("arm", plant.arm, False), ("nom", surface.nominal, cax == 0)):
+    for part, arm_, batched in (("arm", plant.arm, False), ("nom", law.nominal, cax == 0)):
         alpha = jnp.asarray(arm_.alpha, dtype)
         (add_per if batched else add_shared)(part + ".alpha_c", jnp.cos(alpha), (n,))
         (add_per if batched else add_shared)(part + ".alpha_s", jnp.sin(alpha), (n,))
     add_shared("tau_max", plant.tau_max, (n,))
     # RK4 (time fraction, weight, next-stage increment) per stage, read by the kernel's stage loop.
     add_shared("rk4", np.asarray(RK4_TABLEAU).T, (3, 4))  # rows: time fraction, weight, next increment
-    gains = dict(k1=law.k1, k2=law.k2, lam=law.lam, slope=surface.slope)
-    if smooth:
-        gains["width"] = law.smooth_width
-    for k, v in gains.items():
-        (add_per if cax == 0 else add_shared)(k, v, (n,))
-    if opts.exponent is Exponent.RUNTIME:  # one flag for the whole batch: the branch is uniform
+    for k, v in law.gains.items():  # the law's parameters, one register per joint
+        (add_per if cax == 0 else add_shared)("g." + k, v, (n,))
+    if opts.exponent is Exponent.RUNTIME and law.lam is not None:  # one flag for the batch: a uniform branch
         add_shared("classic", jnp.all(jnp.asarray(law.lam) == -0.5), ())
     if not no_dist:
         for k in _DIST_FIELDS:
@@ -233,8 +238,7 @@ def _pallas_core(problem: Problem, opts: KernelOptions, same_kin: bool):
                                   lambda i, part=part: (V[part + ".alpha_c"][i], V[part + ".alpha_s"][i]))
                     for part, f in (("arm", fold[0]), ("nom", fold[1])))
         tau_lim = list(V["tau_max"])
-        k1, k2, lam, slope = (list(V[k]) for k in ("k1", "k2", "lam", "slope"))
-        width = list(V["width"]) if smooth else None
+        g = {k: list(V["g." + k]) for k in law.gains}
         Fp = None if no_dist else {k: list(V["F." + k]) for k in _DIST_FIELDS}
         zero = jnp.zeros((block,), dtype)
         x = [R["x0"][i] + zero for i in range(2 * n)]
@@ -253,120 +257,138 @@ def _pallas_core(problem: Problem, opts: KernelOptions, same_kin: bool):
                                         rsqrt=rsqrt)
             return list(qd) + [a + zero for a in qdd]
 
+        def coef(j):  # the Butcher coefficients of stage j from the shared vector (a dynamic index)
+            return tuple(p_ref[rk_off + 4 * r + j] for r in range(3))
+
         def integrate(xl, t, tau):
             d = cfg.dt
             if cfg.integrator == "euler":
                 return [a + d * b for a, b in zip(xl, plant_f(xl, t, tau))]
             # The four stages as a loop (one copy of the dynamics in the kernel: compiles ~4x faster than unrolled
-            # stages); the Butcher coefficients of stage j are loaded from the shared vector (dynamic index).
-            def stage(j, c):
-                xs_, acc = c[:2 * n], c[2 * n:]
-                ct, w, a = (p_ref[rk_off + 4 * r + j] for r in range(3))
-                k_ = plant_f(list(xs_), t + ct * d, tau)
-                acc = [s + w * kk for s, kk in zip(acc, k_)]
-                xs_ = [x_ + (a * d) * kk for x_, kk in zip(xl, k_)]
-                return tuple(xs_) + tuple(acc)
+            # stages).
+            return list(rk4_step(lambda xs_, ts_, j, aux: (tuple(plant_f(list(xs_), ts_, tau)), aux), tuple(xl), t,
+                                 d, loop="fori", coef=coef)[0])
 
-            c = jax.lax.fori_loop(0, 4, stage, tuple(xl) + tuple(zero for _ in xl))
-            return [x_ + (d / 6.0) * a_ for x_, a_ in zip(xl, c[2 * n:])]
+        class _SharedModel:
+            """The nominal model from the first RK4 stage's mass matrix and bias (``same_arm``)."""
 
-        def integrate_shared(xl, t, v):
-            """RK4 step (one plant step per control sample) that also evaluates the controller: with the plant's
-            arm equal to the controller's model (``same_arm``), the equivalent control's inverse dynamics at the
-            sample, RNEA(q, qd, v), is ``M(q) v + bias(q, qd)`` with the mass matrix and the bias that the first
-            RK4 stage computes anyway, and its link kinematics give the tool position. So the first stage also
-            yields the commanded and saturated torques and the tool position (a uniform branch on the stage
-            index), and the controller's own kinematics and Newton-Euler pass are not computed."""
-            d = cfg.dt
+            def __init__(self, M, bias):
+                self.M, self.bias = M, bias
 
-            def stage(j, c):
-                xs_, acc, rest = c[:2 * n], c[2 * n:4 * n], c[4 * n:]
-                ct, w, a = (p_ref[rk_off + 4 * r + j] for r in range(3))
+            def rnea(self, v):
+                M = self.M
+                return [self.bias[i] + sum(M[(min(i, k), max(i, k))] * v[k] for k in range(n)) for i in range(n)]
+
+            def forward(self, tau):
+                return _cholesky_solve(self.M, [_sub(tau[i], self.bias[i]) for i in range(n)], rsqrt)
+
+        class _KernelModel:
+            """The nominal model at the sample's ``(q, qd)`` from its own kinematics pass."""
+
+            def __init__(self, q, qd):
+                self.qd, self.kin = qd, _kinematics(nom, q, sincos=sincos)
+
+            def rnea(self, v):
+                return _rnea(nom, self.kin, self.qd, v)
+
+            def forward(self, tau):
+                bias = _rnea(nom, self.kin, self.qd, None)
+                return _cholesky_solve(_mass_matrix(nom, self.kin), [_sub(tau[i], bias[i]) for i in range(n)],
+                                       rsqrt)
+
+        def integrate_shared(xl, t, command, with_zdot):
+            """RK4 step (one plant step per control sample) that also evaluates the controller's command: with the
+            plant's arm equal to the controller's model (``same_arm``), the equivalent control's inverse dynamics
+            at the sample, RNEA(q, qd, v), is ``M(q) v + bias(q, qd)`` with the mass matrix and the bias that the
+            first RK4 stage computes anyway, and its link kinematics give the tool position. So the first stage
+            also yields the commanded and saturated torques, the tool position and (for a law that decides it from
+            the command: ``with_zdot``) the integrator's rate (a uniform branch on the stage index), and the
+            controller's own kinematics and Newton-Euler pass are not computed."""
+            n_rest = 2 * n + 3 + (n if with_zdot else 0)
+
+            def f(xs_, ts_, j, rest):
                 q_s, qd_s = list(xs_[:n]), list(xs_[n:])
                 kin = _kinematics(arm, q_s, sincos=sincos)
                 bias = _rnea(arm, kin, qd_s, None)
                 M = _mass_matrix(arm, kin)
 
                 def first(*_):
-                    tc = [bias[i] + sum(M[(min(i, k), max(i, k))] * v[k] for k in range(n)) for i in range(n)]
-                    tl = [jnp.clip(tc[i], -tau_lim[i], tau_lim[i]) for i in range(n)]
-                    return tuple(a_ + zero for a_ in tl + tc + list(kin.o[-1]))
+                    tc, zdot = command(_SharedModel(M, bias))
+                    tl = [saturate(tc[i], tau_lim[i]) for i in range(n)]
+                    return tuple(a_ + zero for a_ in tl + tc + list(kin.o[-1]) + (zdot if with_zdot else []))
 
                 rest = jax.lax.cond(j == 0, first, lambda *r: r, *rest)
                 tau_ = rest[:n]
-                Fv = F(t + ct * d, q_s, qd_s)
-                qdd = _cholesky_solve(M, [_sub(_sub(tau_[i], Fv[i]), bias[i]) for i in range(n)],
-                                          rsqrt)
-                k_ = qd_s + [a_ + zero for a_ in qdd]
-                acc = [s_ + w * kk for s_, kk in zip(acc, k_)]
-                xs_ = [x_ + (a * d) * kk for x_, kk in zip(xl, k_)]
-                return tuple(xs_) + tuple(acc) + tuple(rest)
+                Fv = F(ts_, q_s, qd_s)
+                qdd = _cholesky_solve(M, [_sub(_sub(tau_[i], Fv[i]), bias[i]) for i in range(n)], rsqrt)
+                return tuple(qd_s + [a_ + zero for a_ in qdd]), rest
 
-            c = jax.lax.fori_loop(0, 4, stage, tuple(xl) + tuple(zero for _ in range(2 * n + 2 * n + 3)))
-            rest = c[4 * n:]
-            x_new = [x_ + (d / 6.0) * a_ for x_, a_ in zip(xl, c[2 * n:4 * n])]
-            return x_new, list(rest[:n]), list(rest[n:2 * n]), list(rest[2 * n:])
+            x_new, rest = rk4_step(f, tuple(xl), t, cfg.dt, tuple(zero for _ in range(n_rest)), loop="fori",
+                                   coef=coef)
+            rest = list(rest)
+            return list(x_new), rest[:n], rest[n:2 * n], rest[2 * n:2 * n + 3], rest[2 * n + 3:] if with_zdot else None
 
-        def reach_all(zs, sigma):
+        def powers(sigma, lam, width):
             def all_powers(classic, *s):
                 return tuple(p for i in range(n)
-                             for p in st_powers(s[i], lam[i], None if width is None else width[i], classic))
+                             for p in st_powers(s[i], -0.5 if lam is None else lam[i],
+                                                None if width is None else width[i], classic))
 
-            if opts.exponent is Exponent.RUNTIME:
+            if lam is None:
+                flat = all_powers(True, *sigma)
+            elif opts.exponent is Exponent.RUNTIME:
                 flat = jax.lax.cond(V["classic"][()] != 0, lambda *s: all_powers(True, *s),
                                     lambda *s: all_powers(False, *s), *sigma)
             else:
                 flat = all_powers(opts.exponent is Exponent.CLASSIC, *sigma)
-            u, zdot = zip(*(super_twisting(zs[i], flat[2 * i], flat[2 * i + 1], k1[i], k2[i]) for i in range(n)))
-            return list(u), list(zdot)
+            return [flat[2 * i] for i in range(n)], [flat[2 * i + 1] for i in range(n)]
 
         def body(k, carry):
             x, zs, m, status, fail_time = carry
             t = cfg.t0 + k.astype(dtype) * h
             base = k * width_ref
-            ref = [refs_ref[base + j] for j in range(width_ref)]
+            ref_row = [refs_ref[base + j] for j in range(width_ref)]
+            ref = tuple(ref_row[j * n:(j + 1) * n] for j in range(3))
             q, qd = list(x[:n]), list(x[n:])
-            e, ed, sigma = (list(a) for a in zip(*(arm_sigma(ref[i], ref[n + i], q[i], qd[i], slope[i])
-                                                   for i in range(n))))
-            u, zdot = reach_all(zs, sigma)
-            v = [arm_acceleration(ref[2 * n + i], ed[i], u[i], slope[i]) for i in range(n)]
+            zl = list(zs)
+            # The controller at the sample instant: the law's one definition.
+            r = law.reach(g, ref, q, qd, zl, powers)
+
+            def command(model):
+                return law.command(g, ref, q, qd, zl, r, model)
+
             xl = list(x)
             if shared_stage:
-                x_new, tau, tau_cmd, tip = integrate_shared(xl, t, v)
+                # A law whose reach leaves dz/dt to its command (the conditioned law) gets it from the first stage.
+                x_new, tau, tau_cmd, tip, zdot = integrate_shared(xl, t, command, r.zdot is None)
+                zdot = r.zdot if zdot is None else zdot
             else:
-                kin_nom = _kinematics(nom, q, sincos=sincos)
-                tau_cmd = _rnea(nom, kin_nom, qd, v)
-                tau = [jnp.clip(tau_cmd[i], -tau_lim[i], tau_lim[i]) for i in range(n)]
+                model = _KernelModel(q, qd)
+                tau_cmd, zdot = command(model)
+                tau = [saturate(tau_cmd[i], tau_lim[i]) for i in range(n)]
                 if cfg.n_sub > 1:
                     x_new = list(jax.lax.fori_loop(0, cfg.n_sub, lambda i, xs_: tuple(
                         integrate(list(xs_), t + i.astype(dtype) * cfg.dt, tau)), tuple(xl)))
                 else:
                     x_new = integrate(xl, t, tau)
-                tip = (kin_nom if same_kin else _kinematics(arm, q, with_inertia=False, sincos=sincos)).o[-1]
-            z_new = [zs[i] + h * zdot[i] for i in range(n)]
-            dp = [tip[j] - ref[3 * n + j] for j in range(3)]
+                tip = (model.kin if same_kin else _kinematics(arm, q, with_inertia=False, sincos=sincos)).o[-1]
+            z_new = hold_update(zl, h, zdot)
+            dp = [tip[j] - ref_row[3 * n + j] for j in range(3)]
             ws = jnp.sqrt(dp[0] * dp[0] + dp[1] * dp[1] + dp[2] * dp[2]) + zero
             active = status == STATUS_OK
             new_m = {k_: [None] * n for k_ in per_metric}
             shared_m = None
             for i in range(n):
                 mi = {k_: (m[k_] if k_ in SHARED_FIELDS else m[k_][i]) for k_ in metric_names}
-                mi = metrics_update(MetricsState(**mi), t, h, e[i] + zero, ws, tau[i] + zero, tau_cmd[i] + zero,
-                                    sigma[i] + zero, tau_lim[i], jnp.abs(zs[i]), cfg, active)._asdict()
+                mi = metrics_update(MetricsState(**mi), t, h, r.e[i] + zero, ws, tau[i] + zero,
+                                    tau_cmd[i] + zero, r.sigma[i] + zero, tau_lim[i], jnp.abs(zs[i]), cfg,
+                                    active)._asdict()
                 for k_ in per_metric:
                     new_m[k_][i] = mi[k_]
                 if shared_m is None:
                     shared_m = {k_: mi[k_] for k_ in SHARED_FIELDS}
             new_m.update(shared_m)
-            inf = jnp.asarray(jnp.inf, dtype)
-            finite = None
-            inside = None
-            for a in x_new + z_new:
-                f = jnp.abs(a) < inf
-                finite = f if finite is None else finite & f
-            for a in x_new:
-                f = jnp.abs(a) <= cfg.state_bound
-                inside = f if inside is None else inside & f
+            finite, inside = state_status(x_new, z_new, cfg.state_bound)
             new_status, fail_time, keep = failure_step(status, fail_time, finite, inside, t + h)
             x_next, z_next = freeze(keep, (tuple(x_new), tuple(z_new)), (tuple(x), tuple(zs)))
             return x_next, z_next, new_m, new_status, fail_time

@@ -13,7 +13,7 @@ import jax
 import numpy as np
 
 from .. import engines
-from ..engines import Exponent, make_problem
+from ..engines import make_problem
 from ._devices import _index_dtype, _place_indices
 
 # Per-device chunk sizes are multiples of this. XLA:CPU vectorises loops over the batch and finishes a remainder
@@ -41,26 +41,8 @@ class ChunkSpec(NamedTuple):
 
 def engine_options(engine, plant, controller, plant_fn, opts):
     """The engine's options object for a chunk function, with what it must know of the concrete values before they
-    are traced: the fold specification (the plant's part only without ``plant_fn``, whose realisations may move any
-    parameter off zero), unless ``opts`` sets ``fold``; the exponent's form (``classic`` unless ``opts`` sets it;
-    ``classic=None``: a run-time branch); and for the kernel whether the plant's arm is the controller's model
-    (``same_arm``; never with ``plant_fn``)."""
-    o = engines.options_for(engine, controller, **opts)
-    if engine == "generic":
-        return o
-    changes = {}
-    if opts.get("fold", True) is True:
-        changes["fold"] = engines.fold_spec(None if plant_fn is not None else plant, controller)
-    if "classic" not in opts and o.exponent is None:
-        changes["exponent"] = engines.exponent_form(engines.st_law(controller))
-    elif opts.get("classic", 0) is None and opts.get("runtime_classic", True):
-        changes["exponent"] = Exponent.RUNTIME
-    if engine == "pallas" and "same_arm" not in opts:
-        # The controller's model is the plant's (no plant_fn): the first RK4 stage also gives the control.
-        changes["same_arm"] = False if plant_fn is not None else bool(engines.same_arm(plant, controller))
-    import dataclasses
-
-    return dataclasses.replace(o, **changes)
+    are traced (:func:`stjax.engines.chunk_options`: the engines decide what that is)."""
+    return engines.chunk_options(engine, plant, controller, plant_fn, opts)
 
 
 def chunk_spec(engine, plant, controller, disturbance_fn, opts, *, initial_state_fn=None, plant_fn=None,
