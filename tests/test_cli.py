@@ -98,18 +98,22 @@ def test_demo_stages_one_after_the_other_with_jobs_1(tmp_path, capsys):
     seen = []
 
     def stage(name):
-        def fn(cfg, out, say):
+        def fn(cfg, out, say, progress):
             say(f"{name}: working")
-            seen.append((name, cfg, out))
+            seen.append((name, cfg, out, progress))
             return f"result {name}"
         return fn
 
     stages = {"arm": stage("arm"), "exo": stage("exo")}
-    done = _run_stages(stages, {"k": 1}, tmp_path, Progress(2, prog="t"), 1)
+    done = _run_stages(stages, {"k": 1}, tmp_path, Progress(2, prog="t"), 1, "bar")
     assert list(done) == ["arm", "exo"] and [s[0] for s in seen] == ["arm", "exo"]
+    assert seen[0][3] == "bar"  # one stage at a time: a bar inside a stage stays a bar
     assert done["exo"][0] == "result exo" and all(v >= 0.0 for v in done["arm"][1:]) and len(done["arm"]) == 4
     err = capsys.readouterr().err
     assert re.search(r"\[1/2\] arm \.\.\..*arm: working.*\[1/2\] arm done in .*\[2/2\] exo \.\.\.", err, re.S)
+    # --progress none: no stage lines, and the stages are told to stay quiet too
+    _run_stages(stages, {"k": 1}, tmp_path, Progress(2, prog="t", quiet=True), 1, "none")
+    assert capsys.readouterr().err == "" and seen[-1][3] == "none"
 
 
 def test_print_config_is_the_default_and_valid(capsys):
@@ -121,7 +125,11 @@ def test_print_config_is_the_default_and_valid(capsys):
 
 
 def test_config_reference_is_current():
-    assert (ROOT / "docs" / "config.md").read_text() == demo_config.config_markdown()
+    """docs/config.md: the demo's reference, then the tuner's (stjax.tune.config_rules, tests/test_tune_config.py)."""
+    from stjax.tune import config_rules
+
+    assert (ROOT / "docs" / "config.md").read_text() == demo_config.config_markdown() + "\n" + \
+        config_rules.config_markdown()
 
 
 def test_json_config_is_accepted_and_checked_like_toml(tmp_path):

@@ -102,6 +102,9 @@ def bad_inputs(tmp_path_factory):
         "stability not certified": (["stability", "--k1", "40", "--k2", "20", "--L", "30"], 1, []),
         "stability json error": (["stability", "--k1", "nan", "--json"], 2, ["argument --k1"]),
         "unknown command": (["fly"], 2, ["invalid choice"]),
+        "demo progress": (["demo", "--out", str(d / "out"), "--progress", "fancy"], 2, ["--progress", "invalid choice"]),
+        "reproduce progress": (["reproduce", "arm", "--out", str(d / "out"), "--progress", "1"], 2,
+                               ["--progress", "invalid choice"]),
     }
     results = run_many([c[0] for c in cases.values()], cwd=d)
     return d, dict(zip(cases, [(c, r) for c, r in zip(cases.values(), results)]))

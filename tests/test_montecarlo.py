@@ -51,13 +51,16 @@ def test_chunking_and_memory_budget_give_the_same_results(loop):
     np.testing.assert_allclose(s["metrics"]["iae_sum"]["mean"], one.metrics["iae_sum"].mean(0), rtol=1e-12)
 
 
-def test_resume_recomputes_only_missing_chunks(loop, tmp_path):
+def test_resume_recomputes_only_missing_chunks(loop, tmp_path, capsys):
     plant, ctrl, task = loop
     key = jax.random.PRNGKey(1)
     dev = jax.devices()[:1]
     full = stjax.monte_carlo(plant, ctrl, task, cosine_family, N, key, chunk_size=16, out_dir=tmp_path,
-                             devices=dev, **OPTS)
+                             devices=dev, **{**OPTS, "progress": "lines"})
     assert full.computed_chunks == (0, 1, 2)
+    # progress="lines" (the default when stderr is not a terminal): plain lines, no carriage-return bar
+    err = capsys.readouterr().err
+    assert "start (3 chunk)" in err and "done: 3/3 chunk" in err and "\r" not in err, err
     assert sorted(os.listdir(tmp_path)) == ["chunk_000000.npz", "chunk_000001.npz", "chunk_000002.npz",
                                             "manifest.json"]
     again = stjax.monte_carlo(plant, ctrl, task, cosine_family, N, key, out_dir=tmp_path, devices=dev, **OPTS)
@@ -187,6 +190,8 @@ def test_backend_choice_and_errors(loop):
         mc.resolve_backend(plant, ctrl, "fast", controller_mode="continuous")
     with pytest.raises(ValueError, match="positive number"):
         stjax.monte_carlo(plant, ctrl, task, cosine_family, 0, jax.random.PRNGKey(0), **OPTS)
+    with pytest.raises(ValueError, match="progress = 'loud': allowed: True, False"):
+        stjax.monte_carlo(plant, ctrl, task, cosine_family, 4, jax.random.PRNGKey(0), **{**OPTS, "progress": "loud"})
     # Without the multi-host environment variables this is a no-op (several hosts cannot be tested here).
     env = {k: os.environ.pop(k) for k in ("JAX_COORDINATOR_ADDRESS", "STJAX_DISTRIBUTED") if k in os.environ}
     try:

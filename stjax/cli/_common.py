@@ -52,6 +52,13 @@ def _number(kind, *, low=None, high=None, low_open=False, allowed=None):
     return parse
 
 
+def add_progress_argument(p):
+    """``--progress bar|lines|none`` (default: a bar if stderr is a terminal, else plain lines)."""
+    p.add_argument("--progress", choices=("bar", "lines", "none"), default=None,
+                   help="bar: progress bars; lines: one plain line per stage and about every 10 %% of a long one "
+                        "(for logs); none: quiet. Default: bar if stderr is a terminal, else lines")
+
+
 def positive_int(text):
     return _number(int, low=1, allowed="an integer >= 1")(text)
 
@@ -111,14 +118,17 @@ def report_error(message, *, prog="stjax", as_json=False, code=EXIT_USAGE) -> in
 
 
 class Progress:
-    """``[i/n] stage ... (elapsed)`` lines on stderr; ``stage(name)`` is a context manager."""
+    """``[i/n] stage ... (elapsed)`` lines on stderr; ``stage(name)`` is a context manager. ``quiet``: no lines
+    (``--progress none``). Progress inside a stage (bars or ~10 % lines) is :mod:`stjax._progress`."""
 
-    def __init__(self, n_stages: int, *, prog: str = "stjax", stream=None):
-        self.n, self.i, self.prog = n_stages, 0, prog
+    def __init__(self, n_stages: int, *, prog: str = "stjax", stream=None, quiet: bool = False):
+        self.n, self.i, self.prog, self.quiet = n_stages, 0, prog, quiet
         self.t0 = time.perf_counter()
         self.stream = stream or sys.stderr
 
     def say(self, text):
+        if self.quiet:
+            return
         print(f"[{time.perf_counter() - self.t0:7.1f} s] {text}", file=self.stream, flush=True)
 
     @contextlib.contextmanager

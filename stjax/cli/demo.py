@@ -19,6 +19,9 @@ The stages are independent: with --jobs N (default: 2, or 1 on a one-core machin
 at once, the longest first. Most of their time is XLA compilation, which is single-threaded, so two workers on two
 cores take about half the time of one; --jobs 1 runs them one after the other in this process.
 
+--progress bar|lines|none: progress bars (the default when stderr is a terminal), plain lines (the default otherwise:
+one per stage step, and about every 10 % of a long loop; with several workers bars become lines), or nothing.
+
 --config FILE (TOML, or JSON with the same tables) overrides keys of the default; `stjax demo --print-config`
 writes the default with comments (reference: docs/config.md). The file is validated completely before anything
 runs.
@@ -32,7 +35,7 @@ import platform
 import sys
 import time
 
-from ._common import CliError, Progress, check_output_folder, output_folder, positive_int
+from ._common import CliError, Progress, add_progress_argument, check_output_folder, output_folder, positive_int
 
 # Relative cost of the stages at the default scale (measured: tuning > monte_carlo > arm >> exo): with several
 # workers the longest start first, so that the last to finish is a short one.
@@ -50,6 +53,7 @@ def add_arguments(p):
                         "1: one after the other in this process")
     p.add_argument("--print-config", action="store_true",
                    help="print the default configuration as commented TOML and exit")
+    add_progress_argument(p)
 
 
 def check_arguments(args):
@@ -63,6 +67,9 @@ def check_arguments(args):
                        "b ~ 1e4); allowed: no --float32")
     args.cfg = load_config(args.config)
     check_output_folder(args.out)
+    from .._progress import progress_mode
+
+    args.progress = progress_mode(args.progress)
 
 
 def _to_toml(cfg) -> str:
@@ -93,27 +100,33 @@ def _worker_init():
     jax.config.update("jax_enable_x64", True)  # the demo computes in float64 (check_arguments refuses --float32)
 
 
-def _worker_stage(name, cfg, out, i, n, t0_wall):
+def _worker_stage(name, cfg, out, i, n, t0_wall, mode="lines"):
     """One stage in a worker process; its progress lines go to the inherited stderr, timed from the run's start."""
     from pathlib import Path
 
     from .demo_stages import STAGES
 
     def say(text):
+        if mode == "none":
+            return
         print(f"[{time.time() - t0_wall:7.1f} s] {text}", file=sys.stderr, flush=True)
 
     t, c = time.perf_counter(), time.process_time()
     say(f"[{i}/{n}] {name} ...")
-    res = STAGES[name][0](cfg, Path(out), say)
+    res = STAGES[name][0](cfg, Path(out), say, mode)
     wall = time.perf_counter() - t
     say(f"[{i}/{n}] {name} done in {wall:.1f} s")
     return res, round(wall, 2), round(os.getloadavg()[0], 2), round(time.process_time() - c, 2)
 
 
-def _run_stages(stages, cfg, tmp, progress, jobs):
+def _run_stages(stages, cfg, tmp, progress, jobs, mode="lines"):
     """``{name: (StageResult, wall_s, load_1min_at_end, cpu_s)}``; in ``jobs`` spawned worker processes when
     ``jobs > 1``. ``cpu_s`` is the CPU time of the stage's process (all its threads) during the stage: unlike the
-    wall time it does not grow when other jobs share the machine."""
+    wall time it does not grow when other jobs share the machine. ``mode``: the progress inside a stage
+    (:mod:`stjax._progress`); with several workers a bar becomes lines (bars of two processes on one terminal
+    would overwrite each other)."""
+    if jobs > 1 and mode == "bar":
+        mode = "lines"
     index = {name: i + 1 for i, name in enumerate(stages)}
     t0_wall = time.time() - progress.elapsed
     if jobs == 1:
@@ -121,7 +134,7 @@ def _run_stages(stages, cfg, tmp, progress, jobs):
         for name, fn in stages.items():
             t, c = time.perf_counter(), time.process_time()
             with progress.stage(name):
-                res = fn(cfg, tmp, progress.say)
+                res = fn(cfg, tmp, progress.say, mode)
             out[name] = (res, round(time.perf_counter() - t, 2), round(os.getloadavg()[0], 2),
                          round(time.process_time() - c, 2))
         return out
@@ -130,7 +143,8 @@ def _run_stages(stages, cfg, tmp, progress, jobs):
     order = sorted(stages, key=lambda s: _COST_ORDER.index(s) if s in _COST_ORDER else -1)
     pool = mp.get_context("spawn").Pool(min(jobs, len(stages)), initializer=_worker_init)
     try:
-        pending = {name: pool.apply_async(_worker_stage, (name, cfg, str(tmp), index[name], len(stages), t0_wall))
+        pending = {name: pool.apply_async(_worker_stage, (name, cfg, str(tmp), index[name], len(stages), t0_wall,
+                                                          mode))
                    for name in order}
         out = {name: pending[name].get() for name in stages}
         pool.close()
@@ -150,7 +164,7 @@ def cli_main(args) -> int:
     cfg = args.cfg
     check_task_reachable(cfg, src=f"--config {args.config}" if args.config else "config")
     stages = {name: fn for name, (fn, enabled) in STAGES.items() if enabled(cfg)}
-    progress = Progress(len(stages), prog="stjax demo")
+    progress = Progress(len(stages), prog="stjax demo", quiet=args.progress == "none")
     load0 = os.getloadavg()
     jobs = args.jobs or min(2, os.cpu_count() or 1)
     with output_folder(args.out, prog="stjax demo") as tmp:
@@ -158,7 +172,7 @@ def cli_main(args) -> int:
         if jobs > 1:
             progress.say(f"{len(stages)} stages in {min(jobs, len(stages))} worker processes (--jobs 1: one after "
                          f"the other)")
-        done = _run_stages(stages, cfg, tmp, progress, jobs)
+        done = _run_stages(stages, cfg, tmp, progress, jobs, args.progress)
         results = {n: done[n][0] for n in stages}
         walls = {n: done[n][1] for n in stages}
         loads = {n: done[n][2] for n in stages}

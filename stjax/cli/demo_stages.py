@@ -1,5 +1,6 @@
-"""The stages of ``stjax demo``. Each is ``stage(cfg, out, say) -> StageResult`` over the public API; the demo runs
-them in the order of ``STAGES`` and the report lays out their tables and figures (PNG and GIF files of the output
+"""The stages of ``stjax demo``. Each is ``stage(cfg, out, say, progress) -> StageResult`` over the public API
+(``say(text)``: one progress line; ``progress``: ``"bar"``, ``"lines"`` or ``"none"``, for progress inside the stage,
+stjax._progress); the demo runs them in the order of ``STAGES`` and the report lays out their tables and figures (PNG and GIF files of the output
 folder). A stage is added as one function and one line of ``STAGES``; ``NOT_YET`` names, for the report, stages this
 version lacks (none now)."""
 
@@ -56,7 +57,7 @@ _ARM_METRICS = [
 _DT_PD_MAX = 2.5e-4  # RK4 step for the continuous PD+ loop [s] (stable below 4.6e-4 s)
 
 
-def stage_arm(cfg, out, say) -> StageResult:
+def stage_arm(cfg, out, say, progress="lines") -> StageResult:
     """PD+ (continuous time, SDIRK2) against the sampled ST on the paper's disturbance, and the ST certificate."""
     import jax
 
@@ -158,7 +159,7 @@ def _cosine_family(amplitude_max):
     return dist
 
 
-def stage_monte_carlo(cfg, out, say) -> StageResult:
+def stage_monte_carlo(cfg, out, say, progress="lines") -> StageResult:
     """``monte_carlo`` over the random-phase family; an error envelope from the first realisations' trajectories."""
     import jax
 
@@ -175,7 +176,7 @@ def stage_monte_carlo(cfg, out, say) -> StageResult:
                 lost_tracking_bound=mc["tracking_loss_rad"])
     n = mc["realisations"]
     say(f"monte carlo: {n} realisations x {mc['horizon_s']:g} s (compile + run)")
-    res = monte_carlo(plant, ctrl, task, dist, n, key, progress=False, **opts)
+    res = monte_carlo(plant, ctrl, task, dist, n, key, progress=progress, **opts)
     err = np.asarray(res.metrics["max_abs_error_after_transient"])
     iae = np.asarray(res.metrics["iae_integral"])
     # The status says it (stjax.Status): a simulation failure is frozen and excluded from the statistics; a loss of
@@ -258,7 +259,7 @@ def stage_monte_carlo(cfg, out, say) -> StageResult:
                        {"mc_statistics": tab, "mc_tracking_loss": ltab}, figures, data)
 
 
-def stage_exo(cfg, out, say) -> StageResult:
+def stage_exo(cfg, out, say, progress="lines") -> StageResult:
     """The exoskeleton paper's case 4 with ISTSMC (and STSMC beside it), one batched call."""
     import jax
 
@@ -307,8 +308,9 @@ def stage_exo(cfg, out, say) -> StageResult:
                        {"exo_errors.png": "Joint errors |qr - q| of both laws (log scale)."}, data)
 
 
-def stage_tuning(cfg, out, say) -> StageResult:
-    """A short ``stjax tune arm-st`` run, its certificate and the paper's vs the tuned gains on held-out draws."""
+def stage_tuning(cfg, out, say, progress="lines") -> StageResult:
+    """A short ``stjax tune arm-st`` run, its certificate and the paper's vs the tuned gains on held-out draws.
+    (The tuner runs without its bar; its own lines arrive through ``say``, which ``--progress none`` silences.)"""
     from .demo_tuning import stage_tuning as run
 
     return run(cfg, out, say)

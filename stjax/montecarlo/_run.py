@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import engines
+from .._progress import Progress, progress_mode
 from ..metrics import summarize
 from ..simulate import Solution, default_initial_state
 from . import _chunk as ck
@@ -42,7 +43,7 @@ def monte_carlo(
     max_chunk_size: int | None = None,
     out_dir: str | os.PathLike | None = None,
     resume: bool = True,
-    progress: bool = True,
+    progress: bool | str = True,
     devices=None,
     backend: str = "auto",
     compiler_options: dict | None = None,
@@ -72,7 +73,9 @@ def monte_carlo(
         max_chunk_size: cap for the automatic chunk size (default 4096 per device on CPU, 2**20 on GPU).
         out_dir: folder for per-chunk ``.npz`` files and ``manifest.json`` (``None``: keep in memory only).
         resume: load finished chunks from ``out_dir`` instead of recomputing them.
-        progress: a tqdm progress bar over chunks.
+        progress: progress over chunks (:mod:`stjax._progress`): ``True`` (default) a tqdm bar if stderr is a
+            terminal, else plain lines (start, every ~10 % of the chunks, end); ``"bar"``, ``"lines"``;
+            ``False`` or ``"none"``: nothing.
         devices: devices to shard each chunk over (default: all, ``jax.devices()``); ``[jax.devices()[0]]`` for
             one.
         backend: ``"auto"``, ``"fast"``, ``"pallas"`` or ``"generic"`` (see :func:`simulate_batch`); ``"auto"``
@@ -84,6 +87,7 @@ def monte_carlo(
         quantiles, cvar_alpha: for the summary (:func:`stjax.summarize`).
     """
     t_start = time.perf_counter()
+    progress = progress_mode(progress)  # refused here, before anything compiles
     n = int(n)
     if n < 1:
         raise ValueError(f"monte_carlo: `n` must be a positive number of realisations, got {n}.")
@@ -183,10 +187,8 @@ def monte_carlo(
             todo.append(c)
     timings["load"] = time.perf_counter() - t0
 
-    from tqdm.auto import tqdm
-
-    bar = tqdm(total=n_chunks, initial=n_chunks - len(todo), disable=not progress, unit="chunk",
-               desc=f"monte_carlo {n} x {chunk_size}/chunk ({resolved}, {n_dev} dev)")
+    bar = Progress(n_chunks, f"monte_carlo {n} x {chunk_size}/chunk ({resolved}, {n_dev} dev)", progress,
+                   initial=n_chunks - len(todo), unit="chunk")
     for c in todo:
         start = c * chunk_size
         idx_np = np.arange(start, start + chunk_size, dtype=_index_dtype())

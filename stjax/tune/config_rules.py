@@ -156,6 +156,12 @@ def _nonneg(doc):
     return _f(doc, 0.0, None)
 
 
+# The device scale (the tuner picks GPU sizes where jax.default_backend() is a GPU).
+_SCALE = {
+    "scale": _s("problem sizes: auto (gpu where the default JAX backend is a GPU), cpu or gpu", "auto", "cpu", "gpu"),
+    "gpu_train_batch": _i("at the GPU scale: realisations per design and iteration (at least)", 1),
+    "gpu_heldout_n": _i("at the GPU scale: held-out realisations per design (at least)", 1),
+}
 _SEEDS = {
     "seed": _i("PRNG seed of the training batches, the perturbation directions and the baselines", 0, _SEED_MAX),
     "heldout_seed": _i("PRNG seed of the held-out realisations", 0, _SEED_MAX),
@@ -200,9 +206,10 @@ _ARM = {
     "init_slope": _f("the start's surface slope [1/s] (the parameterisation's floor is 0.1)", 0.1, None,
                      low_open=True),
     **_OBJECTIVE,
-    "heldout_horizon_s": _f("simulated time of each held-out realisation [s]; its 'after transient' metrics "
-                            "start at 5 s", ARM_HELDOUT_TRANSIENT_S, 19.0, low_open=True, unit="s",
-                            why="the held-out 'after transient' metrics start at 5 s; the task lasts 19 s"),
+    "heldout_horizon_s": _f("simulated time of each held-out realisation [s]; > heldout_transient_s (5 s unless "
+                            "set)", 0.0, 19.0, low_open=True, unit="s", why="the task lasts 19 s"),
+    "heldout_transient_s": _nonneg("held-out 'after transient' metrics and the tracking-loss flag from this time "
+                                   "on [s]; < heldout_horizon_s"),
     "L_samples": _i("extra sampled L over this many draws (0: the exact worst case only)", 0),
     "extra_cma_factor": _nonneg("> 0: CMA-ES also with this x the tuner's rollouts"),
     "plots": _b("write the figures (false: tuned.json only)"),
@@ -213,8 +220,8 @@ _ARM = {
 }
 
 RULES: dict[str, dict[str, Rule]] = {
-    "arm-st": {**_ARM, "kind": _s("the law tuned (arm-st: the plain super-twisting law)", "st")},
-    "arm-cst": {**_ARM, "kind": _s("the law tuned (arm-cst: the conditioned super-twisting law; the plain one "
+    "arm-st": {**_ARM, **_SCALE, "kind": _s("the law tuned (arm-st: the plain super-twisting law)", "st")},
+    "arm-cst": {**_ARM, **_SCALE, "kind": _s("the law tuned (arm-cst: the conditioned super-twisting law; the plain one "
                                    "is tuned beside it)", "cst")},
     "exo-istsmc": {
         **_SEEDS,
@@ -245,6 +252,7 @@ RULES: dict[str, dict[str, Rule]] = {
                                  0.0, low_open=True),
         "case2_runs": _b("simulate the paper's case 2 itself for paper / default / tuned (and its figure)"),
         "plots": _b("write the figures (false: tuned.json only)"),
+        **_SCALE,
     },
     "arm-pdplus": {
         **_SEEDS,
@@ -264,6 +272,7 @@ RULES: dict[str, dict[str, Rule]] = {
         "hand_wn_scales": Rule("list", "natural-frequency scales of the hand grid (x the paper's wn)", 0.0,
                                low_open=True),
         "hand_zetas": Rule("list", "damping ratios of the hand grid (one for every joint)", 0.0, low_open=True),
+        **_SCALE,
     },
 }
 
@@ -295,6 +304,11 @@ def _relations(target, cfg):
     if target in ("arm-st", "arm-cst"):
         _steps("train_horizon_s", cfg, "dt")
         _steps("heldout_horizon_s", cfg, "dt")
+        tr = cfg.get("heldout_transient_s", ARM_HELDOUT_TRANSIENT_S)
+        if not cfg["heldout_horizon_s"] > tr:
+            raise _bad("heldout_horizon_s", cfg["heldout_horizon_s"],
+                       f"> heldout_transient_s = {tr:g} s: the held-out 'after transient' metrics start there, so a "
+                       f"shorter horizon leaves them no sample and every design would read as lost")
     elif target == "exo-istsmc":
         _steps("Ts", cfg, "dt")
         _steps("train_horizon_s", cfg, "Ts")
@@ -321,14 +335,16 @@ def check_config(target: str, cfg: dict) -> None:
     integer >= 1``). Runs in microseconds and imports nothing heavy: call it before anything compiles or writes."""
     if target not in RULES:
         raise ValueError(f"target {target!r} is not a tuning recipe; allowed: {', '.join(RULES)}")
-    rules = RULES[target]
+    known = _defaults(target)
+    # A rule whose key this version's defaults lack is not checked (the table may run ahead of the defaults).
+    rules = {k: r for k, r in RULES[target].items() if k in known}
     if not isinstance(cfg, dict):
         raise ValueError(f"the configuration must be a table of keys, got {_show(cfg)}")
-    unknown = sorted(set(cfg) - set(rules))
+    unknown = sorted(set(cfg) - set(known))
     if unknown:
         raise ValueError(f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(unknown)} for {target}; "
-                         f"allowed: {', '.join(sorted(rules))}")
-    missing = [k for k in rules if k not in cfg]
+                         f"allowed: {', '.join(sorted(known))}")
+    missing = [k for k in known if k not in cfg]
     if missing:
         raise ValueError(f"missing key{'s' if len(missing) > 1 else ''} {', '.join(missing)} for {target} "
                          f"(start from stjax.tune.cli.DEFAULTS[{target!r}])")
@@ -341,7 +357,8 @@ def check_config(target: str, cfg: dict) -> None:
 
 _RELATIONS_DOC = {
     "arm-st": ["`train_horizon_s` and `heldout_horizon_s` whole numbers of `dt` steps",
-               "`heldout_horizon_s > 5`: the held-out 'after transient' metrics start at 5 s"],
+               "`heldout_horizon_s > heldout_transient_s` (5 s where the key is absent): the held-out 'after "
+               "transient' metrics start there"],
     "exo-istsmc": ["`Ts` a whole multiple of `dt`; `train_horizon_s` and `heldout_horizon_s` whole multiples of "
                    "`Ts`", "`transient_s` below both horizons",
                    "each fault onset range inside `[0, its horizon]`", "`sines_bound` exactly two numbers",
