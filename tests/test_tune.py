@@ -154,14 +154,20 @@ def test_pathwise_gradient_matches_central_differences(arm):
     central finite differences of the same objective on the same realisations, at a short horizon where no
     realisation has left the sliding mode (no row dropped). The differences are of the objective's *values*, taken
     from the same compiled function's primal output at raw +- h e_i (one compile for both)."""
-    from stjax.tune.engine import ArmTuningProblem, pathwise_objective_grad
-    from stjax.tune.objective import ObjectiveWeights
+    from stjax.tune import FunctionParameterisation, Objective, TuningProblem
+    from stjax.tune.objective import _controller
+    from stjax.tune.tuner import pathwise_objective_grad
 
     task = stjax.arm_paper_task(arm)
     plant = stjax.ManipulatorPlant(arm, tau_max=np.full(4, 2.5))
-    prob = ArmTuningProblem(plant, task, jnp.asarray(L4), horizon=0.05, batch=2,
-                            weights=ObjectiveWeights(saturation=0.0))
+    L = jnp.asarray(L4)
+    param = FunctionParameterisation(("k1", "k2", "surface_slope"), lambda r: arm_st_from_raw(r, L),
+                                     lambda p: arm_st_to_raw(p["k1"], p["k2"], p["surface_slope"], L4))
     raw = arm_st_to_raw(1.5 * np.sqrt(2 * L4), 2.2 * L4, np.array([20.0, 30.0, 40.0, 50.0]), L4)
+    prob = TuningProblem(plant, task, lambda k: stjax.random_phase_disturbance(k, 4),
+                         lambda p, smooth_width=None: _controller(arm, p, "st", plant.tau_max, smooth_width),
+                         param.from_raw(raw), horizon=0.05, dt=1e-3, parameterisation=param, transient_s=0.025,
+                         objective=Objective(saturation=0.0))
     keys = jax.random.split(jax.random.PRNGKey(3), 2)
     fn = jax.jit(lambda r: pathwise_objective_grad(prob, r, keys, jnp.asarray(0.05), 100.0))
     g, _, info = fn(raw)

@@ -1,7 +1,7 @@
 """Diagnostics of the pathwise gradient of the tuning objective against the horizon.
 
 For one design and one batch of realisations, at each horizon ``T``: the per-realisation pathwise gradient rows of
-the smoothed objective (forward mode, :func:`stjax.tune.engine.pathwise_objective_grad`), their norms (median,
+the smoothed objective (forward mode, :func:`stjax.tune.tuner.pathwise_objective_grad`), their norms (median,
 max), the share of *exploding* rows (non-finite, or above ``ratio`` times the median norm: the rows the robust
 aggregation drops), the norm and the per-coordinate variance of the batch gradient, plainly averaged and robustly
 aggregated, and the agreement of both with central finite differences of the *same* smoothed objective on the
@@ -24,12 +24,13 @@ __all__ = ["gradient_diagnostics", "finite_difference_grad", "arm_gradient_diagn
 def finite_difference_grad(prob, raw, keys, *, width, h=1e-4):
     """Central finite differences of the smoothed objective (tracking-loss indicator off, as the pathwise estimator
     sees it) in every raw coordinate, all ``2 P`` designs in one batched rollout on the same realisations."""
-    from .engine import objective_batch
+    from .objective import objective_from_metrics
 
     P = raw.shape[0]
     E = jnp.eye(P, dtype=raw.dtype) * h
     pts = jnp.concatenate([raw + E, raw - E])
-    f = objective_batch(prob, pts, keys, smooth_width=width, with_lost=False)
+    m, s = prob.rollouts(pts, keys, smooth_width=width)
+    f = objective_from_metrics(m, s, prob.objective.weights, with_lost=False) + prob.objective.offset
     return (f[:P] - f[P:]) / (2 * h)
 
 
@@ -41,13 +42,13 @@ def _cos(a, b):
 
 
 def gradient_diagnostics(prob, raw, keys, horizons, *, width=0.05, ratio=100.0, h=1e-4) -> list:
-    """One dict per horizon (module docstring) for the :class:`~stjax.tune.engine.ArmTuningProblem` ``prob``, whose
-    horizon is replaced by each ``horizons`` entry. (The engine is imported here, not at ``import stjax``.)"""
-    from .engine import pathwise_objective_grad
+    """One dict per horizon (module docstring) for the :class:`~stjax.tune.TuningProblem` ``prob``, whose horizon is
+    replaced by each ``horizons`` entry. (The tuner is imported here, not at ``import stjax``.)"""
+    from .tuner import pathwise_objective_grad
 
     out = []
     for T in horizons:
-        p = prob._replace(horizon=float(T))
+        p = prob.replace(horizon=float(T), transient_s=min(5.0, float(T) / 2))  # the arm's training rule
         t0 = time.perf_counter()
         g_rob, var_rob, info = jax.jit(lambda r: pathwise_objective_grad(p, r, keys, jnp.asarray(width), ratio))(raw)
         rows = np.asarray(info["rows"])
@@ -87,16 +88,16 @@ def arm_gradient_diagnostics(horizons=(0.25, 0.5, 1.0, 2.0, 4.0, 8.0), *, gains=
     region of the family's worst-case L) or else the hand point ``(margin, slope)``; ``batch`` realisations drawn
     from ``PRNGKey(seed)``. Runs in the dtype JAX is configured for (float64 with ``jax_enable_x64``); the finite
     difference step ``h`` defaults to ``1e-4`` (float64) or ``1e-2`` (float32) in raw coordinates."""
-    from .engine import ArmTuningProblem
+    from .cli import DEFAULTS
     from .params import arm_st_to_raw
-    from .run import _family
+    from .run import arm_problem
 
-    _, task, plant, fam, _, _ = _family(float(torque_limit), 0)
-    L = np.asarray(fam["worst"])
+    prob = arm_problem({**DEFAULTS["arm-st"], "torque_limit": float(torque_limit), "L_samples": 0,
+                        "w_chattering": 0.01, "train_horizon_s": 3.0}, "st").replace(backend="auto")
+    L = prob.info["L"]
     if gains is None:
         gains = {"k1": 1.5 * np.sqrt(margin * L), "k2": 1.1 * margin * L, "surface_slope": slope}
     raw = jnp.asarray(arm_st_to_raw(gains["k1"], gains["k2"], gains["surface_slope"], L), jnp.zeros(()).dtype)
-    prob = ArmTuningProblem(plant, task, jnp.asarray(L, raw.dtype), batch=int(batch))
     keys = jax.random.split(jax.random.PRNGKey(int(seed)), int(batch))
     f64 = raw.dtype == jnp.float64
     rows = gradient_diagnostics(prob, raw, keys, horizons, width=width, ratio=ratio,

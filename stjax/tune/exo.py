@@ -36,14 +36,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._checks import hurwitz_check
 from ..control.exo_surface import exo_super_twisting, hurwitz_coefficients_from_raw
 from ..disturbances import ActuatorGainFault, CombinedExoDisturbance, SumOfSinesExoDisturbance
-from .objective import ObjectiveWeights, compiled_objective, crn_rollouts
 from .params import REGION_FLOOR, _exp, exponent_in_range, softplus_inv
 
 __all__ = ["POLE_FLOOR", "N_RAW", "exo_istsmc_from_raw", "exo_istsmc_to_raw", "ExoFaultFamily",
-           "exo_family_fn", "exo_controller", "exo_rollouts", "ExoTuningProblem"]
+           "exo_family_fn", "exo_controller"]
 
 POLE_FLOOR = 0.01  # [1/s] the slowest surface pole magnitude the parameterisation reaches
 N_RAW = 12  # 3 x 2 pole magnitudes, k1 (2), k2 (2), lam (2)
@@ -137,57 +135,3 @@ def exo_controller(params, design, smooth_width=0.0):
     Hurwitz check runs on concrete coefficients, traced ones come from the parameterisation."""
     return exo_super_twisting(params, c=design["c"], k1=design["k1"], k2=design["k2"], lam=design["lam"],
                               smooth_width=smooth_width)
-
-
-class ExoTuningProblem(NamedTuple):
-    """The exoskeleton's tuning problem, run by :func:`stjax.tune.engine.tune_step` / ``train`` and the baselines
-    (they use ``batch``, :meth:`objective`, :meth:`design_log`, :meth:`certified`). The plant is the true system
-    and also the controller's nominal model; ``x0`` the start (rest at the static equilibrium)."""
-
-    plant: object
-    task: object
-    x0: object
-    family: ExoFaultFamily = ExoFaultFamily()
-    horizon: float = 4.0
-    batch: int = 8
-    dt: float = 1e-3
-    Ts: float = 0.01
-    transient_s: float = 1.0
-    weights: ObjectiveWeights = ObjectiveWeights()
-
-    def objective(self, raws, keys, aux=False):
-        """``(m,)`` objective values of the raw designs ``(m, 12)`` on the realisations ``keys`` (exact law), with
-        ``aux`` also the batch means (:func:`stjax.tune.objective.compiled_objective`)."""
-        key = ("exo-istsmc", id(self.plant), id(self.task), tuple(np.asarray(self.x0, np.float64).tolist()),
-               self.family, float(self.horizon), int(self.batch), float(self.dt), float(self.Ts),
-               float(self.transient_s), tuple(self.weights))
-        return compiled_objective(self, key, _raw_rollouts, raws, keys, aux)
-
-    def design_log(self, raw) -> dict:
-        d = exo_istsmc_from_raw(raw)
-        return {k: np.asarray(d[k]).tolist() for k in ("poles", "k1", "k2", "lam")}
-
-    def certified(self, raw) -> bool:
-        """Hurwitz surface on both joints (true by construction; checked numerically here)."""
-        c = np.asarray(exo_istsmc_from_raw(raw)["c"], np.float64)
-        try:
-            for j in range(2):
-                hurwitz_check(c[:, j])
-        except ValueError:
-            return False
-        return True
-
-
-def exo_rollouts(prob: ExoTuningProblem, designs: dict, keys, *, horizon=None):
-    """Metrics of every design on every realisation: ``designs`` a dict of ``(n_designs, ...)`` arrays (as
-    :func:`exo_istsmc_from_raw` vmapped), ``keys`` ``(n_real, 2)`` PRNG keys of ``prob.family``; returns
-    ``(metrics, status)`` with a leading ``(n_designs, n_real)`` (common random numbers across designs). The general
-    engine, RK4 at ``prob.dt``, the controller sampled with zero-order hold at ``prob.Ts``."""
-    designs = {k: designs[k] for k in ("c", "k1", "k2", "lam")}
-    return crn_rollouts(prob.plant, prob.task, designs, keys, lambda d: exo_controller(prob.plant.params, d),
-                        exo_family_fn(prob.family), x0=prob.x0, horizon=prob.horizon if horizon is None else horizon,
-                        dt=prob.dt, Ts=prob.Ts, transient_s=prob.transient_s, backend="generic")
-
-
-def _raw_rollouts(prob, raws, keys):
-    return exo_rollouts(prob, jax.vmap(exo_istsmc_from_raw)(raws), keys)

@@ -20,23 +20,19 @@ from __future__ import annotations
 
 import functools
 import math
-import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .. import ExoskeletonPlant, SineJointTask, levant_1998_gains, simulate, st_stability_report
-from ..montecarlo import monte_carlo
 from .exo import (ExoFaultFamily, exo_controller, exo_family_fn, exo_istsmc_from_raw,
                   exo_istsmc_to_raw)
-from .objective import design_objective, realisation_terms
 from .presets import Preset, register_preset
 from .problem import FunctionParameterisation, Objective, TuningProblem
-from .report import design_metrics
 from .run import _lst, _short, weights_of
 
-__all__ = ["exo_problem", "exo_default_design", "exo_design", "exo_certificate", "exo_heldout", "check_exo_tuned_json"]
+__all__ = ["exo_problem", "exo_default_design", "exo_design", "exo_certificate", "check_exo_tuned_json"]
 
 
 def _setting():
@@ -121,34 +117,6 @@ def exo_certificate(design, L) -> dict:
             "reports": [r.as_dict() for r in reps],
         },
     }
-
-
-def exo_heldout(plant, task, x0, family, designs: dict, *, n, key, horizon, dt, Ts, transient_s, weights,
-                out_dir=None, progress=None, alias=None, controller_fn=None, sim_options=None) -> dict:
-    """``{name: metrics}`` (:func:`stjax.design_metrics` plus the tuning objective on the held-out batch) of every
-    design on the same ``n`` realisations of ``family`` (``stjax.monte_carlo``, realisation i from ``fold_in(key,
-    i)``), exact law. ``alias``: ``{name: other}`` for designs identical to another (reused, not rerun). Another
-    plant's designs (the arm's PD+, :mod:`stjax.tune.pdplus_run`): ``family`` a ``key -> disturbance`` function,
-    ``controller_fn(design)`` the controller, ``sim_options`` further ``monte_carlo`` keywords."""
-    fn = family if callable(family) else exo_family_fn(family)
-    ctrl = controller_fn or (lambda d: exo_controller(plant.params, d))
-    out = {}
-    for name, d in designs.items():
-        if alias and name in alias and alias[name] in out:
-            out[name] = dict(out[alias[name]])
-            continue
-        t0 = time.perf_counter()
-        mc = monte_carlo(plant, ctrl(d), task, fn, n, key, horizon=horizon, dt=dt, Ts=Ts, x0=x0,
-                         transient_s=transient_s, progress=False, out_dir=None if out_dir is None else
-                         f"{out_dir}/{name}", **(sim_options or {}))
-        met = design_metrics(mc.metrics, mc.status)
-        track, cost = realisation_terms(mc.metrics, np.asarray(mc.status), weights)
-        met.update(wall_s=time.perf_counter() - t0, backend=mc.backend, rollouts=n,
-                   objective=float(design_objective(track, cost, weights)))
-        out[name] = met
-        if progress is not None:
-            progress(name, met)
-    return out
 
 
 def _case2_runs(plant, task, x0, designs, horizon, dt, Ts, transient_s):

@@ -37,7 +37,7 @@ from ..montecarlo import simulate_batch
 from .family import random_phase_disturbance
 
 __all__ = ["ObjectiveWeights", "arm_rollouts", "realisation_terms", "design_objective", "objective_from_metrics",
-           "crn_rollouts", "compiled_objective", "tail_weights", "aggregate", "lost_mask", "LOST_THRESHOLD"]
+           "crn_rollouts", "tail_weights", "aggregate", "lost_mask", "LOST_THRESHOLD"]
 
 LOST_THRESHOLD = LOST_TRACKING_BOUND  # [rad] max |e| after the transient on any joint
 
@@ -92,21 +92,6 @@ def crn_rollouts(plant, task, designs: dict, keys, controller, disturbance, **si
 # Compiled objectives of the problems whose weights are closed over (exo-istsmc, arm-pdplus), keyed by the
 # problem's fields (plant and task by identity: a run keeps one of each), so that the tuner and both baselines
 # share one executable per shape; the problem is kept alive with its function (the key holds ids).
-_COMPILED: dict = {}
-
-
-def compiled_objective(prob, key, rollouts, raws, keys, aux=False):
-    """``(m,)`` objective values (:func:`objective_from_metrics`) of the raw designs ``raws`` on the realisations
-    ``keys``, with ``aux`` also the batch means; ``rollouts(prob, raws, keys) -> (metrics, status)``. One compiled
-    function per ``key`` serves both (the means cost nothing beside the rollouts; a second executable would cost
-    a compile)."""
-    if key not in _COMPILED:
-        fn = jax.jit(lambda r, k: objective_from_metrics(*rollouts(prob, r, k), prob.weights, aux=True))
-        _COMPILED[key] = (prob, fn)
-    f, extra = _COMPILED[key][1](raws, keys)
-    return (f, extra) if aux else f
-
-
 def lost_mask(metrics, status):
     """Per realisation: the status is not ok, or max |e| after the transient exceeds ``LOST_THRESHOLD`` on a joint."""
     return jnp.any(metrics["max_abs_error_after_transient"] > LOST_THRESHOLD, -1) | (status != Status.OK)

@@ -1,5 +1,5 @@
-"""Tuning the arm paper's PD+ controller: the parameterisation, the continuous-time rollouts and the problem the
-tuning loop (:mod:`stjax.tune.engine`) runs.
+"""Tuning the arm paper's PD+ controller: the parameterisation, from which the preset
+``arm-pdplus`` (:mod:`stjax.tune.pdplus_run`) makes its tuning problem (continuous-time rollouts).
 
 The controller (Ibarra et al. 2022, eq. 5; Paden & Panja 1988; :func:`stjax.arm_pd_plus`): ``tau = kp e + kv e' +
 M(q) q_ref'' + C(q, qd) qd_ref + G(q) + B qd_ref``, the paper's gains ``kp = wn^2``, ``kv = 2 zeta wn`` with
@@ -30,20 +30,16 @@ the per-realisation IAE (clipped, plus the tracking-loss penalty), plus the chat
 from __future__ import annotations
 
 import functools
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .._checks import RK4_REAL_STABILITY
-from ..control.arm import arm_pd_plus
 from ..plants.manipulator import mass_matrix
-from .family import random_phase_disturbance
-from .objective import ObjectiveWeights, compiled_objective, crn_rollouts
 
 __all__ = ["WN_RANGE", "ZETA_RANGE", "PAPER_WN", "PAPER_ZETA", "DT_PD", "kv_max", "pdplus_from_raw",
-           "pdplus_to_raw", "pdplus_rollouts", "ArmPDPlusProblem"]
+           "pdplus_to_raw"]
 
 WN_RANGE = (0.5, 20.0)  # [rad/s]
 ZETA_RANGE = (0.2, 2.0)  # [-]
@@ -96,51 +92,3 @@ def pdplus_to_raw(wn, zeta, kvm: float):
                          f"{kvm:.4g} N m s/rad: the RK4-stable velocity gain).")
     u = np.concatenate([np.log(wn / lo) / np.log(hi / lo), np.log(zeta / ZETA_RANGE[0]) / np.log(zhi / ZETA_RANGE[0])])
     return jnp.asarray(np.log(u) - np.log1p(-u))
-
-
-def pdplus_rollouts(prob, designs: dict, keys, *, horizon=None):
-    """Metrics of every design on every realisation: ``designs`` a dict with ``kp``, ``kv`` of shape
-    ``(n_designs, 4)``, ``keys`` ``(n_real, 2)`` PRNG keys of the random-phase family; returns ``(metrics,
-    status)`` with a leading ``(n_designs, n_real)`` (common random numbers across designs). The general engine,
-    continuous-time PD+ with RK4 at ``prob.dt``."""
-    return crn_rollouts(prob.plant, prob.task, {k: designs[k] for k in ("kp", "kv")}, keys,
-                        lambda d: arm_pd_plus(prob.plant.arm, kp=d["kp"], kv=d["kv"]),
-                        lambda k: random_phase_disturbance(k, prob.plant.n_dof),
-                        horizon=prob.horizon if horizon is None else horizon, dt=prob.dt,
-                        controller_mode="continuous", integrator="rk4", transient_s=prob.transient_s,
-                        backend="generic")
-
-
-class ArmPDPlusProblem(NamedTuple):
-    """The arm's PD+ tuning problem, run by :func:`stjax.tune.engine.tune_step` / ``train`` and the baselines
-    (zeroth-order estimator only). ``kvm`` is the cap on ``kv`` (:func:`kv_max` at ``dt``)."""
-
-    plant: object
-    task: object
-    kvm: float
-    horizon: float = 2.0
-    batch: int = 8
-    dt: float = DT_PD
-    transient_s: float = 1.0
-    weights: ObjectiveWeights = ObjectiveWeights()
-
-    def objective(self, raws, keys, aux=False):
-        """``(m,)`` objective values of the raw designs ``(m, 8)`` on the realisations ``keys``; with ``aux`` also
-        the batch means of :func:`stjax.tune.objective.objective_from_metrics` (one compiled function for both)."""
-        key = ("arm-pdplus", id(self.plant), id(self.task)) + tuple(self[2:])
-        return compiled_objective(self, key, _raw_rollouts, raws, keys, aux)
-
-    def design(self, raw) -> dict:
-        return {k: np.asarray(v, np.float64) for k, v in pdplus_from_raw(raw, self.kvm).items()}
-
-    def design_log(self, raw) -> dict:
-        return {k: v.tolist() for k, v in self.design(raw).items() if k in ("wn", "zeta")}
-
-    def certified(self, raw) -> bool:
-        """``kp > 0``, ``kv > 0`` and ``kv < KV_MAX`` on every joint (true by construction; checked here)."""
-        d = self.design(raw)
-        return bool(np.all(d["kp"] > 0) and np.all(d["kv"] > 0) and np.all(d["kv"] < self.kvm))
-
-
-def _raw_rollouts(prob, raws, keys):
-    return pdplus_rollouts(prob, jax.vmap(lambda r: pdplus_from_raw(r, prob.kvm))(raws), keys)

@@ -297,6 +297,19 @@ class TuningProblem:
         return (f"TuningProblem({self.name!r}, params={ {k: v.shape for k, v in self.params0.items()} }, "
                 f"horizon={self.horizon:g}, dt={self.dt:g})")
 
+    def replace(self, *, horizon=None, objective=None, **simulate_options) -> "TuningProblem":
+        """A copy with another training ``horizon``, ``objective`` or simulate options (its own compile cache)."""
+        import copy
+
+        new = copy.copy(self)
+        if horizon is not None:
+            new.horizon = float(horizon)
+        if objective is not None:
+            new.objective = objective.check()
+        new.simulate_options = {**self.simulate_options, **simulate_options}
+        new._cache = {}
+        return new
+
     # -- designs ---------------------------------------------------------------------------------------------------
     def params(self, raw) -> dict:
         """The parameters (NumPy, float64) of a raw vector."""

@@ -42,7 +42,7 @@ from .estimators import mixed_grad, pathwise_grad, zeroth_order_grad
 from .objective import realisation_terms, tail_weights
 from .problem import TuningProblem
 
-__all__ = ["tune", "evaluate", "TuningResult", "METHODS", "compile_log"]
+__all__ = ["tune", "evaluate", "TuningResult", "METHODS", "compile_log", "pathwise_objective_grad"]
 
 METHODS = ("zo-adam", "pathwise", "mixed", "cma-es", "random")
 _GRADIENT = {"zo-adam": "zo", "pathwise": "pathwise", "mixed": "mix"}
@@ -211,9 +211,13 @@ def _function(problem: TuningProblem, kind, devices, **static):
     raise ValueError(kind)
 
 
-def _pathwise(problem, raw, keys, width, wvec, ratio):
-    """The pathwise gradient of ``J = log(sum_i w_i track_i) + mean_i cost_i`` (+ the constraint penalty) from
-    per-realisation Jacobian rows (:func:`stjax.tune.engine.pathwise_objective_grad`, any problem)."""
+def pathwise_objective_grad(problem, raw, keys, width, ratio=100.0, wvec=None):
+    """``(g, var, info)``: the pathwise gradient of ``J = log(sum_i w_i track_i) + mean_i cost_i`` (the law smoothed
+    with ``width``; no tracking-loss indicator: it has no derivative) from per-realisation Jacobian rows
+    ``row_i = B w_i grad(track_i) / aggregate + grad(cost_i)`` (each realisation's share of the gradient, times ``B``),
+    aggregated robustly with weights ``1 / B`` (:func:`stjax.tune.estimators.robust_rows`); ``info`` holds the
+    ``objective``, the ``rows``, their norms and the ``dropped`` share."""
+    wvec = problem.weight_vector() if wvec is None else wvec
     w = problem._weights(wvec)
     B = keys.shape[0]
 
@@ -229,7 +233,12 @@ def _pathwise(problem, raw, keys, width, wvec, ratio):
         rows = (B * wt / agg)[:, None] * jac[:B] + jac[B:]
         return rows, jnp.full((B,), 1.0 / B), {"objective": jnp.log(agg) + cost.mean() + wvec[-2], "losses": track}
 
-    g, var, info = pathwise_grad(rows_of, raw, combine, ratio=ratio)
+    return pathwise_grad(rows_of, raw, combine, ratio=ratio)
+
+
+def _pathwise(problem, raw, keys, width, wvec, ratio):
+    """:func:`pathwise_objective_grad` plus the constraint penalty's gradient."""
+    g, var, info = pathwise_objective_grad(problem, raw, keys, width, ratio, wvec)
 
     def penalty(r):
         v = problem.violation(problem.parameterisation.from_raw(r))

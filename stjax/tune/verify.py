@@ -7,17 +7,13 @@ The hand grid (Levant 1998's rule on the family's per-joint ``L_i`` times a marg
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 
-from ..montecarlo import monte_carlo
 from ..stability import seeber_horn_2017
 from .family import random_phase_disturbance
-from .objective import _controller, design_objective, realisation_terms
-from .report import design_metrics
 
-__all__ = ["hand_grid", "paper_design", "certificate", "heldout", "family_fn"]
+__all__ = ["hand_grid", "paper_design", "certificate", "family_fn"]
 
 HAND_MARGINS = (1.5, 2.0, 4.0, 8.0)
 HAND_SLOPES = (2.9, 6.0, 10.0, 20.0, 40.0)
@@ -54,32 +50,3 @@ def certificate(design, L):
     return {"seeber_horn": bool(ok.all()), "per_joint": ok.tolist(), "L": L.tolist(),
             "margins": {"k2_over_L_minus_1": (k2 / L - 1).tolist(),
                         "k1_over_sqrt_k2_plus_L_minus_1": (k1 / np.sqrt(k2 + L) - 1).tolist()}}
-
-
-def heldout(plant, task, designs: dict, *, n=1024, key, horizon=19.0, dt=1e-3, kind="st", progress=None,
-            transient_s=5.0, out_dir=None, weights=None) -> dict:
-    """``{name: metrics}`` of every design on the same ``n`` held-out realisations (``monte_carlo`` with ``key``),
-    exact law, full horizon. ``kind`` is ``"st"``/``"cst"`` or a dict name -> kind. ``progress(name, metrics)``
-    is called after each design. With ``out_dir`` each design's chunks are kept in ``out_dir/NAME`` and a rerun
-    with the same arguments reloads them (``monte_carlo``'s resume). With ``weights`` (an
-    :class:`~stjax.tune.objective.ObjectiveWeights`) each design's tuning objective on the held-out batch is
-    reported too (``"objective"``: the same formula the tuner minimised, on the full horizon)."""
-    fam = family_fn(plant.n_dof)
-    out = {}
-    for name, d in designs.items():
-        kd = kind[name] if isinstance(kind, dict) else kind
-        c = _controller(plant.arm, {k: np.asarray(v) for k, v in d.items()}, kd, plant.tau_max, None)
-        t0 = time.perf_counter()
-        mc = monte_carlo(plant, c, task, fam, n, key, horizon=horizon, dt=dt, progress=False,
-                         transient_s=transient_s, out_dir=None if out_dir is None else f"{out_dir}/{name}")
-        met = design_metrics(mc.metrics, mc.status)
-        met.update(wall_s=time.perf_counter() - t0, backend=mc.backend, rollouts=n, kind=kd)
-        iae = np.asarray(mc.metrics["iae_integral"]).sum(1)
-        met["_iae"] = np.where(np.asarray(mc.status) == 0, iae, np.inf)
-        if weights is not None:
-            track, cost = realisation_terms(mc.metrics, np.asarray(mc.status), weights)
-            met["objective"] = float(design_objective(track, cost, weights))
-        out[name] = met
-        if progress is not None:
-            progress(name, met)
-    return out
