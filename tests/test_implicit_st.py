@@ -261,7 +261,8 @@ def _dist_fn(key):
 def arm_runs(arm):
     """Two compiled arm loops: the plain implicit law through stjax.monte_carlo (general engine) on the random
     cosine family, and jax.vmap(stjax.simulate) of the conditioned implicit law at a 1.5 N m limit over two starts,
-    on the reference and with every joint 0.4 rad off it (no disturbance), recorded."""
+    on the reference and with every joint 0.4 rad off it (no disturbance), recorded. Both with euler (the cheaper
+    compile; the law and the engine are the same for every integrator)."""
     task = arm_task()
     mc = stjax.monte_carlo(stjax.ManipulatorPlant(arm), stjax.arm_implicit_st(arm), task, _dist_fn, N_MC,
                            jax.random.PRNGKey(23), devices=[jax.devices()[0]], chunk_size=N_MC, progress=False,
@@ -272,7 +273,7 @@ def arm_runs(arm):
     x0s = jnp.stack([x_ref, x_ref.at[:4].add(0.4)])
     cist = stjax.arm_conditioned_implicit_st(arm, tau_max=lim)
     sat = jax.jit(jax.vmap(lambda x0: stjax.simulate(plant_lim, cist, task, None, x0=x0, horizon=0.5, dt=1e-3,
-                                                     transient_s=0.4, record_every=1)))(x0s)
+                                                     integrator="euler", transient_s=0.4, record_every=1)))(x0s)
     return dict(mc=mc, sat=sat, lim=lim)
 
 
@@ -294,7 +295,8 @@ def test_conditioned_implicit_arm_in_vmap_simulate_respects_tau_max_and_recovers
     assert np.all(frac[0] == 0) and np.max(frac[1]) > 0  # only the start off the reference saturates
     assert np.max(np.abs(cmd[1])) > 1.5 * lim  # measured 2.48 N m commanded at the start
     assert np.all(np.isfinite(np.asarray(sat.final_state)))
-    # Back on the surface after the saturated transient (measured max |sigma| 3.5e-8 at 0.5 s). With a 1 N m limit the
+    # Back on the surface after the saturated transient (measured max |sigma| 5.4e-10 at 0.5 s with euler, 3.5e-8 with
+    # rk4; saturated on 0.6 % and 0.2 % of the samples of joints 2 and 3). With a 1 N m limit the
     # same start is infeasible (joints 2-3 saturated half the time, tracking lost): no law recovers there.
     assert np.max(np.abs(sigma[:, -1])) < 1e-6
 
