@@ -13,7 +13,6 @@ finished designs' chunks are kept under ``OUT_DIR/runs`` and reloaded by a rerun
 
 import argparse
 import json
-import time
 from pathlib import Path
 
 import jax
@@ -23,6 +22,7 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 import stjax  # noqa: E402
+import stjax.tune as st  # noqa: E402
 
 
 def main():
@@ -36,9 +36,7 @@ def main():
     lim = float(d["torque_limit"])
     L = np.asarray(d["certificate"]["L"])
     seed = int(d["heldout"]["seed"])
-    arm = stjax.anthropomorphic_arm()
-    task = stjax.arm_paper_task(arm)
-    plant = stjax.ManipulatorPlant(arm, tau_max=np.full(4, lim))
+    prob = st.preset("arm-st", {"torque_limit": lim})  # the problem (plant at the limit, family) the run tuned
     designs = {}
     for name in args.designs:
         if name == "tuned":
@@ -60,17 +58,12 @@ def main():
                 "n": args.n, "seed": seed, "horizon_s": 19.0, "torque_limit": lim, "L": L.tolist(),
                 "x64": True, "device": str(jax.devices()[0])})
     res.setdefault("designs", {})
-    fam = lambda k: stjax.random_phase_disturbance(k, 4)  # noqa: E731
     for name, g in designs.items():
         if name in res["designs"]:
             continue
         n4 = lambda v: np.broadcast_to(np.asarray(v, np.float64), (4,))  # noqa: E731
-        c = stjax.arm_super_twisting(arm, k1=n4(g["k1"]), k2=n4(g["k2"]), slope=n4(g["surface_slope"]))
-        t0 = time.perf_counter()
-        mc = stjax.monte_carlo(plant, c, task, fam, args.n, jax.random.PRNGKey(seed), horizon=19.0, dt=1e-3,
-                               transient_s=5.0, progress=False, out_dir=str(out.parent / "runs" / name))
-        met = stjax.design_metrics(mc.metrics, mc.status)
-        met["wall_s"] = time.perf_counter() - t0
+        met = st.evaluate(prob, {k: n4(v) for k, v in g.items()}, n=args.n, key=jax.random.PRNGKey(seed),
+                          horizon=19.0, transient_s=5.0, backend="auto", out_dir=str(out.parent / "runs" / name))
         met["seeber_horn_per_joint"] = np.asarray(stjax.seeber_horn_2017(n4(g["k1"]), n4(g["k2"]), L)).tolist()
         met["gains"] = {k: n4(v).tolist() for k, v in g.items()}
         res["designs"][name] = met

@@ -4,20 +4,28 @@ paper's point.
     python tuning/pareto.py --base results/tuning/arm_st/tuned.json --out results/tuning/pareto \
         [--config tuning/F.toml] [--weights 0.005 0.01 0.02 0.04 0.08]
 
-If ``--base`` does not exist yet, the base run (``stjax tune arm-st --out DIR --config F``) runs first. For each
-chattering weight ``w_chattering`` it runs ``stjax tune arm-st`` (the base run's recipe, ``--config``, with
-that weight, no baselines and no hand grid: those come from the base run, held out on the same realisations) into
-``OUT/w_<weight>/`` and collects the tuned designs' held-out statistics into ``OUT/pareto.json`` and
-``OUT/pareto.png``.
+If ``--base`` does not exist yet, the base run (``stjax tune arm-st --out DIR --config F``) runs first. Then, with
+the library (``stjax.tune``): the base recipe's problem (``stjax.tune.preset("arm-st", recipe)``), tuned once per
+chattering weight (``problem.replace(objective=...)``: the weights are traced, so every point of the front runs the
+one compiled objective) by the recipe's method and settings, each tuned design held out
+(``stjax.tune.evaluate``) on the base run's held-out realisations (its seed, count and horizon); the hand grid,
+the paper's point and the baselines come from the base run. Writes ``OUT/pareto.json`` (after every point: an
+interrupted front keeps its finished points and resumes from them) and ``OUT/pareto.png``.
 """
 
 import argparse
 import json
 import sys
-import tomllib
 from pathlib import Path
 
-from stjax.cli import main as stjax_main
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import stjax.tune as st  # noqa: E402
+from stjax.cli import main as stjax_main  # noqa: E402
+from stjax.tune.cli import load_config  # noqa: E402
+from stjax.tune.presets import ESTIMATOR_METHOD, _gradient_options  # noqa: E402
 
 
 def _toml(d):
@@ -71,42 +79,45 @@ def main():
     p.add_argument("--base", required=True, help="tuned.json of the base run (hand grid, paper, baselines)")
     p.add_argument("--out", required=True)
     p.add_argument("--config", default=None)
+    p.add_argument("--target", default="arm-st", help="the preset (arm-st, arm-cst, ...)")
     p.add_argument("--weights", type=float, nargs="+", default=[0.005, 0.01, 0.02, 0.04, 0.08])
     args = p.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if not Path(args.base).exists():  # run the base recipe first, in this process (its compiled functions serve all)
         extra = ["--config", args.config] if args.config else []
-        rc = stjax_main(["tune", "arm-st", "--out", str(Path(args.base).parent), *extra, "--no-progress"])
+        rc = stjax_main(["tune", args.target, "--out", str(Path(args.base).parent), *extra, "--no-progress"])
         if rc != 0:
             sys.exit(rc)
     base = json.loads(Path(args.base).read_text())
-    cfg = tomllib.loads(Path(args.config).read_text()) if args.config else {}
+    cfg = load_config(args.target, args.config)
+    prob = st.preset(args.target, {k: v for k, v in cfg.items() if k != "kind"})
+    h = base["heldout"]
+    done = {}
+    if (out / "pareto.json").exists():
+        done = {p["w_chattering"]: p for p in json.loads((out / "pareto.json").read_text())["front"]}
     front = []
     for w in args.weights:
-        d = out / f"w_{w:g}"
-        if w == base["config"]["w_chattering"]:  # the base run is this point of the front
-            d = Path(args.base).parent
-        d.mkdir(exist_ok=True)
-        if d != Path(args.base).parent:
-            (d / "config.toml").write_text(_toml({**cfg, "w_chattering": w, "baselines": False, "hand_grid": False,
-                                                  "heldout_n": base["heldout"]["n"],
-                                                  "heldout_seed": base["heldout"]["seed"]}))
-        if d != Path(args.base).parent and not (d / "tuned.json").exists():  # a finished point is reused
-            rc = stjax_main(["tune", "arm-st", "--out", str(d), "--config", str(d / "config.toml"), "--no-progress"])
-            if rc != 0:
-                sys.exit(rc)
-        r = json.loads((d / "tuned.json").read_text())
-        t = r["heldout"]["tuned"]
+        if w in done:
+            front.append(done[w])
+            continue
+        pw = prob.replace(objective=prob.objective._replace(chattering=float(w)))
+        res = st.tune(pw, method=ESTIMATOR_METHOD[cfg["estimator"]], iterations=int(cfg["iterations"]),
+                      batch=int(cfg["train_batch"]), key=jax.random.PRNGKey(int(cfg["seed"])), progress=False,
+                      **_gradient_options(cfg))
+        t = st.evaluate(pw, res.params, n=int(h["n"]), key=jax.random.PRNGKey(int(h["seed"])),
+                        horizon=float(h["horizon_s"]), transient_s=float(cfg.get("heldout_transient_s", 5.0)),
+                        backend="auto", out_dir=str(out / f"w_{w:g}" / "heldout"))
         front.append({"w_chattering": w, **{k: t[k] for k in ("iae_mean", "iae_p95", "chattering_index",
                                                                 "lost_tracking_rate", "peak_torque")},
-                      "gains": r["gains"], "seeber_horn": r["certificate"]["seeber_horn"],
-                      "wall_time_s": r["wall_time_s"]})
+                      "gains": {k: v.tolist() for k, v in res.params.items()}, "feasible": res.feasible,
+                      "wall_time_s": res.wall_time_s + t["wall_s"],
+                      "compile_s": res.timings["total"]["compile_s"]})
         print(f"w {w:g}: mean IAE {t['iae_mean']:.4g} chattering {t['chattering_index']:.4g} lost "
               f"{t['lost_tracking_rate']:.4f}", flush=True)
-        res = {"command": "python " + " ".join(sys.argv), "base": args.base, "front": front,
-               "hand": base["heldout"]["hand"], "paper": base["heldout"]["paper"]}
-        (out / "pareto.json").write_text(json.dumps(res, indent=1))  # after every point
+        res_ = {"command": "python " + " ".join(sys.argv), "base": args.base, "front": front,
+                "hand": base["heldout"]["hand"], "paper": base["heldout"]["paper"]}
+        (out / "pareto.json").write_text(json.dumps(res_, indent=1))  # after every point
         plot(front, base, out / "pareto.png")
 
 

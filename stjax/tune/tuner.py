@@ -74,7 +74,8 @@ class TuningResult:
     """What :func:`tune` returns. ``params``: the tuned parameters (NumPy); ``controller``: built from them;
     ``objective``: their objective on the last training batch (as the method sees it: the exact law for
     zo-adam, CMA-ES and random search, the smoothed one without the tracking-loss indicator for pathwise);
-    ``history``: one dict per iteration (at least ``objective``, ``rollouts``, ``wall_s``); ``rollouts``: rollouts
+    ``history``: one dict per iteration (at least ``objective``, ``rollouts``, ``wall_s`` and ``raw``, the raw
+    design the objective belongs to: CMA-ES's mean after the generation, random search's best so far); ``rollouts``: rollouts
     the search used; ``timings``: ``{phase: {"compile_s", "run_s", "n_compilations"}}`` plus totals of every XLA
     compilation in the run; ``feasible``: whether the returned design satisfies the constraint (if the final
     iterate did not, the last feasible one is returned and ``returned`` says so)."""
@@ -336,11 +337,9 @@ def tune(problem: TuningProblem, *, method="zo-adam", iterations, batch, key, ch
     returned, feasible = "final", problem.feasible(raw)
     if not feasible:
         for h in reversed(hist):
-            if h.get("_raw") is not None and problem.feasible(h["_raw"]):
-                raw, returned, feasible = jnp.asarray(h["_raw"]), f"iteration {h.get('iteration', '?')}", True
+            if h.get("raw") is not None and problem.feasible(h["raw"]):
+                raw, returned, feasible = jnp.asarray(h["raw"]), f"iteration {h.get('iteration', '?')}", True
                 break
-    for h in hist:
-        h.pop("_raw", None)
     params = problem.params(raw)
     return TuningResult(params=params, controller=problem.build({k: jnp.asarray(v) for k, v in params.items()}),
                         objective=float(obj), history=hist, rollouts=int(rollouts),
@@ -426,7 +425,7 @@ def _gradient_loop(problem, method, iterations, batch, key, opts, raw0, devs, ti
             g = g_p if est == "pathwise" else mixed_grad(g_z, v_z, g_p, v_p)
         g = jnp.where(jnp.isfinite(g), g, 0.0)
         log["grad_norm"] = float(jnp.linalg.norm(g))
-        log["_raw"] = np.asarray(state.raw)
+        log["raw"] = np.asarray(state.raw, np.float64).tolist()
         updates, opt_state = opt.update(g, state.opt_state, state.raw)
         raw = optax.apply_updates(state.raw, updates)
         state = TuneState(raw, opt_state, it + 1, state.rollouts + rollouts, state.key)
@@ -437,8 +436,7 @@ def _gradient_loop(problem, method, iterations, batch, key, opts, raw0, devs, ti
         last_obj = log["objective"]
         history.append(log)
         if ckpt is not None:
-            save_checkpoint(ckpt, state, [{k: v for k, v in h.items() if k != "_raw"} for h in history],
-                            extra={"fingerprint": fp, "method": method})
+            save_checkpoint(ckpt, state, history, extra={"fingerprint": fp, "method": method})
         if bar is not None:
             bar.set_postfix(obj=f"{log['objective']:.4g}", iae=f"{log.get('iae', float('nan')):.3g}",
                             lost=f"{log.get('lost', float('nan')):.2f}", ok=log["feasible"])
@@ -455,9 +453,6 @@ def _gradient_loop(problem, method, iterations, batch, key, opts, raw0, devs, ti
         args = (state.raw, keys, jnp.asarray(float(opts["width1"])), wv)
         exe = _compiled(problem, "pathwise", args, timings, phase, devs[:1], ratio=float(opts["drop_ratio"]))
         last_obj = float(exe(*args)[2]["objective"])
-    for h in history:
-        if "_raw" not in h:
-            h["_raw"] = None
     return state.raw, last_obj, history, state.rollouts, resumed
 
 
@@ -495,7 +490,7 @@ def _cma_loop(problem, iterations, batch, key, opts, raw0, devs, timings, ckpt, 
         host_s += wall - t_eval
         hist.append({"generation": gen, "iteration": gen - 1, "best": float(f.min()), "median": float(np.median(f)),
                      "objective": float(f.min()), "rollouts": used, "wall_s": wall,
-                     "_raw": np.asarray(es.mean, np.float64)})
+                     "raw": np.asarray(es.mean, np.float64).tolist()})
         if ckpt is not None:
             state_path.write_bytes(pickle.dumps({"es": es, "gen": gen, "used": used, "hist": hist}))
             ckpt.write_bytes(b"cma-es state in " + state_path.name.encode())
@@ -531,7 +526,7 @@ def _random_once(problem, iterations, batch, key, opts, raw0, devs, timings, pro
         if f[j] < best:
             best, best_i = float(f[j]), j
         hist.append({"round": i + 1, "iteration": i, "best": best, "objective": best, "rollouts": (i + 1) * pop * batch,
-                     "wall_s": wall / iterations, "_raw": np.asarray(xs[best_i])})
+                     "wall_s": wall / iterations, "raw": np.asarray(xs[best_i], np.float64).tolist()})
     return xs[best_i], best, hist, iterations * pop * batch, 0
 
 
