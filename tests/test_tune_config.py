@@ -157,13 +157,11 @@ print(json.dumps(results))
 """
 
 
-@pytest.mark.xfail(strict=False, reason="wired by the lead: stjax.tune.cli.load_config must call check_config")
 def test_stjax_tune_refuses_each_bad_value_before_anything_runs(tmp_path):
     """Each bad value as its own `stjax tune arm-st --out DIR --config bad.toml` process: exit status 2, exactly one
     line on stderr naming the key, its value and what is allowed, and an earlier output folder left byte for byte
     as it was (no checkpoint, no partial folder)."""
-    if not _wired():  # without the check the command would train for minutes: do not start it
-        pytest.xfail("stjax tune does not call check_config yet")
+    assert _wired()  # without the check the command would train for minutes: fail before starting it
     argvs = {}
     for name, (toml, _) in SUBPROCESS_BAD.items():
         out = tmp_path / f"out_{name}"

@@ -25,6 +25,10 @@ def add_arguments(p):
 def check_arguments(args):
     from ..tune.cli import load_config
 
+    if getattr(args, "print_config", False):
+        return
+    if args.out is None:
+        raise CliError("--out: required (the output folder), unless --print-config")
     check_output_folder(args.out)
     try:
         load_config(args.target, args.config)

@@ -154,7 +154,9 @@ DEFAULTS = {
 
 def add_arguments(p):
     p.add_argument("target", choices=TARGETS, help="what to tune")
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", default=None, help="output folder (required unless --print-config)")
+    p.add_argument("--print-config", action="store_true",
+                   help="write the target's default configuration, every key commented, and exit")
     p.add_argument("--config", default=None, help="TOML file overriding the embedded defaults")
     p.add_argument("--no-resume", action="store_true", help="ignore a checkpoint in --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -178,6 +180,9 @@ def load_config(target, path=None) -> dict:
         if unknown:
             raise ValueError(f"--config {path}: unknown keys {unknown}; allowed: {', '.join(sorted(cfg))}")
         cfg.update(extra)
+    from .config_rules import check_config
+
+    check_config(target, cfg)  # type, range and relations of every key, one line naming the first bad one
     return cfg
 
 
@@ -201,6 +206,11 @@ def compile_cache(where) -> str | None:
 def cli_main(args) -> int:
     from .presets import run_preset
 
+    if getattr(args, "print_config", False):
+        from .config_rules import default_toml
+
+        print(default_toml(args.target), end="")
+        return 0
     cfg = load_config(args.target, args.config)
     cache = compile_cache(getattr(args, "compile_cache", "off"))
     out = Path(args.out)
