@@ -81,7 +81,7 @@ def test_objective_is_the_formula_with_the_constraint_penalty(prob):
     good = prob.to_raw({"k1": 80.0, "k2": 2000.0, "slope": np.full(4, 5.0)})
     bad = prob.to_raw({"k1": 80.0, "k2": 500.0, "slope": np.full(4, 5.0)})
     raws, keys = jnp.stack([good, bad, good]), jax.random.split(jax.random.PRNGKey(0), B)
-    f, aux = _objective_caller(prob, 3, B, jax.local_devices(), _Timings(), "test")(raws, keys)
+    f, aux = _objective_caller(prob, 3, B, jax.local_devices()[:1], _Timings(), "test")(raws, keys)
     m, s = jax.jit(prob.rollouts)(raws, keys)
     ref = np.asarray(objective_from_metrics(m, s, prob.objective.weights))
     viol = L_FAM - 500.0  # only k2 > L fails (sqrt(500 + 900) = 37.4 < 80)
@@ -199,3 +199,17 @@ def test_presets_are_tuning_problems_with_certified_parameterisations():
     assert float(np.max(q.plant.tau_max)) == 3.0 and set(q.params0) == {"wn", "zeta", "kp", "kv"}
     with pytest.raises(ValueError, match="not defined"):
         st.preset("arm-xyz")
+
+
+def test_cma_es_checkpoint_resumes(prob, tmp_path):
+    """CMA-ES keeps pycma's own state in the checkpoint: a rerun continues from the last generation and ends where
+    an uninterrupted run ends."""
+    kw = dict(KW, iterations=2)
+    full = st.tune(prob, method="cma-es", popsize=3, **kw)
+    ck = tmp_path / "cma.npz"
+    st.tune(prob, method="cma-es", popsize=3, checkpoint=ck, **dict(kw, iterations=2))
+    again = st.tune(prob, method="cma-es", popsize=3, checkpoint=ck, **kw)
+    assert again.resumed_from == 2
+    np.testing.assert_array_equal(again.raw, full.raw)
+    with pytest.raises(ValueError, match="different tuning run"):
+        st.tune(prob, method="cma-es", popsize=3, checkpoint=ck, **dict(kw, iterations=3))

@@ -45,7 +45,7 @@ def _strip(d):
 def test_tune_arm_st_schema_and_determinism(tmp_path):
     a = _run(tmp_path, "a")
     stjax.check_tuned_json(a, "arm-st")
-    assert a["timings"]["train"]["n_compilations"] == 1 and a["timings"]["total"]["xla_compilations"] > 0
+    assert a["timings"]["train"]["n_compilations"] <= 1 and a["timings"]["total"]["xla_compilations"] > 0
     # the library round trip: the preset's problem, tuned by run_preset, gives the CLI's tuned.json (same seed)
     cfg = tmp_path / "tiny.toml"
     b = stjax.tune.run_preset("arm-st", stjax.tune.cli.load_config("arm-st", str(cfg)), tmp_path / "b",
@@ -92,3 +92,58 @@ def test_unknown_target_and_keys(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "unknown keys ['iteratoins']" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()  # nothing written
+
+
+SIGINT_TINY = TINY.replace("iterations = 2", "iterations = 4").replace("plots = false", "plots = false\nbaselines = false")
+
+
+def test_sigint_after_the_first_checkpoint_then_rerun_gives_the_uninterrupted_result(tmp_path):
+    """`stjax tune arm-st` (tiny recipe) as a process: SIGINT once its first checkpoint is on disk (exit 130,
+    "interrupted"), the same command again, and tuned.json equals an uninterrupted run's to the last bit (wall times
+    aside); a rerun with another recipe in that folder is refused with one line. The three processes share a
+    persistent compilation cache (the second and third compile nothing the first did not)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(SIGINT_TINY)
+    exe = str(Path(sys.executable).with_name("stjax"))
+    root = str(Path(__file__).resolve().parent.parent)  # this checkout's stjax, whichever is installed
+    env = {**os.environ, "STJAX_COMPILE_CACHE": str(tmp_path / "xla"),
+           "PYTHONPATH": os.pathsep.join([root] + [p for p in [os.environ.get("PYTHONPATH")] if p])}
+
+    def cmd(out, conf=cfg):
+        return [exe, "tune", "arm-st", "--out", str(out), "--config", str(conf), "--no-progress"]
+
+    full = subprocess.run(cmd(tmp_path / "full"), capture_output=True, text=True, env=env, timeout=900)
+    assert full.returncode == 0, full.stderr
+    p = subprocess.Popen(cmd(tmp_path / "cut"), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    ck = tmp_path / "cut" / "checkpoint_st.json"
+    t0 = time.time()
+    while not ck.exists() and p.poll() is None and time.time() - t0 < 600:
+        time.sleep(0.05)
+    assert ck.exists(), "no checkpoint was written"
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=300)
+    done = json.loads(ck.read_text())["history"]
+    if p.returncode == 0:  # the run finished before the signal landed: nothing was interrupted to test
+        pytest.skip(f"the tiny run finished before SIGINT arrived ({len(done)} iterations checkpointed)")
+    assert p.returncode == 130 and "stjax tune: interrupted" in err, (p.returncode, err)
+    assert not (tmp_path / "cut" / "tuned.json").exists() and len(done) < 4
+    again = subprocess.run(cmd(tmp_path / "cut"), capture_output=True, text=True, env=env, timeout=900)
+    assert again.returncode == 0, again.stderr
+    a = json.loads((tmp_path / "full" / "tuned.json").read_text())
+    b = json.loads((tmp_path / "cut" / "tuned.json").read_text())
+    assert a["gains"] == b["gains"] and a["heldout"]["tuned"]["iae_mean"] == b["heldout"]["tuned"]["iae_mean"]
+    assert _strip({k: v for k, v in a.items() if k != "wall_time_s"}) == \
+        _strip({k: v for k, v in b.items() if k != "wall_time_s"})
+    assert b["timings"]["total"]["persistent_cache_hits"] > 0
+    other = tmp_path / "other.toml"
+    other.write_text(SIGINT_TINY.replace("iterations = 4", "iterations = 5"))
+    r = subprocess.run(cmd(tmp_path / "cut", other), capture_output=True, text=True, env=env, timeout=900)
+    assert r.returncode == 2 and len(r.stderr.splitlines()) == 1 and "different tuning run" in r.stderr, r.stderr

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["TuneState", "batch_keys", "save_checkpoint", "load_checkpoint"]
+__all__ = ["TuneState", "batch_keys", "save_checkpoint", "load_checkpoint", "checkpoint_meta"]
 
 
 class TuneState(NamedTuple):
@@ -39,15 +39,27 @@ def batch_keys(key, index, size):
 
 
 def save_checkpoint(path, state: TuneState, history: list, extra: dict | None = None):
+    """``path`` (``.npz``): the state, the history and ``extra`` in one file, replaced atomically (an interruption
+    leaves the previous checkpoint or this one, never a mix); ``path.with_suffix(".json")`` repeats the history and
+    ``extra`` for people to read (also replaced atomically)."""
     leaves, _ = jax.tree_util.tree_flatten(state.opt_state)
     path = Path(path)
+    meta = json.dumps({"history": history, **(extra or {})}, indent=1)
     tmp = path.with_suffix(".tmp.npz")
     np.savez(tmp, raw=np.asarray(state.raw), key=np.asarray(jax.random.key_data(state.key))
              if jnp.issubdtype(state.key.dtype, jax.dtypes.prng_key) else np.asarray(state.key),
-             iteration=state.iteration, rollouts=state.rollouts,
+             iteration=state.iteration, rollouts=state.rollouts, meta=np.asarray(meta),
              **{f"opt_{i}": np.asarray(x) for i, x in enumerate(leaves)})
     tmp.replace(path)
-    path.with_suffix(".json").write_text(json.dumps({"history": history, **(extra or {})}, indent=1))
+    tj = path.with_suffix(".tmp.json")
+    tj.write_text(meta)
+    tj.replace(path.with_suffix(".json"))
+
+
+def checkpoint_meta(path) -> dict:
+    """The history and ``extra`` stored in a checkpoint (``{}`` for a file that holds none)."""
+    with np.load(path) as d:
+        return json.loads(str(d["meta"])) if "meta" in d else {}
 
 
 def load_checkpoint(path, template: TuneState):
@@ -56,5 +68,4 @@ def load_checkpoint(path, template: TuneState):
     n = len(jax.tree_util.tree_leaves(template.opt_state))
     opt = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(d[f"opt_{i}"]) for i in range(n)])
     state = TuneState(jnp.asarray(d["raw"]), opt, int(d["iteration"]), int(d["rollouts"]), jnp.asarray(d["key"]))
-    history = json.loads(Path(path).with_suffix(".json").read_text())["history"]
-    return state, history
+    return state, checkpoint_meta(path)["history"]

@@ -28,7 +28,7 @@ import numpy as np
 from .. import ExoskeletonPlant, SineJointTask, levant_1998_gains, simulate, st_stability_report
 from .exo import (ExoFaultFamily, exo_controller, exo_family_fn, exo_istsmc_from_raw,
                   exo_istsmc_to_raw)
-from .presets import Preset, register_preset
+from .presets import Preset, cache_key, register_preset
 from .problem import FunctionParameterisation, Objective, TuningProblem
 from .run import _lst, _short, weights_of
 
@@ -223,6 +223,7 @@ def exo_problem(cfg: dict, family=None) -> TuningProblem:
                          objective=Objective.from_weights(weights_of(cfg)), parameterisation=param, name="exo-istsmc",
                          x0=x0, Ts=float(cfg["Ts"]), transient_s=float(cfg["transient_s"]), backend="generic",
                          info={"L": float(lev["L"]), "lev": lev, "default": default, "train_family": train_fam,
+                               "cache_key": cache_key("exo-istsmc", cfg, fam),
                                "heldout_family": held_fam, "design_log": design_log})
     prob.raw0 = raw0
     return prob

@@ -20,7 +20,7 @@ from ..plants.manipulator import mass_matrix
 from ..tasks import arm_paper_task, time_derivatives
 from .family import RANDOM_PHASE_FAMILY
 from .pdplus import PAPER_WN, PAPER_ZETA, WN_RANGE, ZETA_RANGE, kv_max, pdplus_from_raw, pdplus_to_raw
-from .presets import Preset, register_preset
+from .presets import Preset, cache_key, register_preset
 from .problem import FunctionParameterisation, Objective, TuningProblem
 from .run import _short, weights_of
 from .verify import family_fn
@@ -126,7 +126,8 @@ def pdplus_problem(cfg: dict) -> TuningProblem:
                          horizon=float(cfg["train_horizon_s"]), dt=dt, objective=Objective.from_weights(weights_of(cfg)),
                          parameterisation=param, name="arm-pdplus", controller_mode="continuous", integrator="rk4",
                          transient_s=float(cfg["transient_s"]), backend="generic",
-                         info={"kvm": kvm, "m_min": m_min, "design_log": design_log})
+                         info={"kvm": kvm, "m_min": m_min, "design_log": design_log,
+                               "cache_key": cache_key("arm-pdplus", cfg)})
     prob.raw0 = raw0
     return prob
 

@@ -22,7 +22,8 @@ import jax
 from .problem import TuningProblem
 from .tuner import _Timings, compile_log, evaluate, tune
 
-__all__ = ["Preset", "register_preset", "preset", "PRESETS", "run_preset", "resolve_scale", "ESTIMATOR_METHOD"]
+__all__ = ["Preset", "register_preset", "preset", "PRESETS", "run_preset", "resolve_scale", "ESTIMATOR_METHOD",
+           "cache_key"]
 
 ESTIMATOR_METHOD = {"zo": "zo-adam", "pathwise": "pathwise", "mix": "mixed"}
 PRESETS: dict = {}
@@ -60,6 +61,25 @@ class Preset:
     aliases: Callable | None = None
     plot: Callable | None = None
     x64: bool = False
+
+
+# Recipe keys that do not change a preset's traced functions (the loop's settings, the held-out runs' and the
+# report's, and the objective weights, which the functions take as arguments); every other key is part of
+# :func:`cache_key`.
+_NOT_TRACED = frozenset({
+    "iterations", "learning_rate", "lr_final", "sigma", "n_pairs", "refresh", "seed", "heldout_seed", "heldout_n",
+    "heldout_horizon_s", "heldout_transient_s", "heldout_fault_onset_s", "baselines", "baseline_budget_factor",
+    "extra_cma_factor", "cma_sigma0", "rs_radius", "plots", "estimator", "zo_directions", "w_chattering",
+    "w_saturation", "w_lost", "w_cvar", "init_margin", "init_slope", "case2_runs", "scale", "scale_resolved",
+    "gpu_train_batch", "gpu_heldout_n", "train_batch", "hand_grid", "hand_margins", "hand_slopes",
+    "hand_pole_scales", "hand_wn_scales", "hand_zetas"})
+
+
+def cache_key(name: str, cfg: dict, *extra) -> tuple:
+    """The key under which a preset problem's compiled functions are shared in the process: its name and every
+    recipe value its traced functions depend on (``cvar_alpha`` included: it sets the CVaR tail's size)."""
+    items = tuple(sorted((k, repr(v)) for k, v in cfg.items() if k not in _NOT_TRACED))
+    return (name, items) + tuple(repr(e) for e in extra)
 
 
 def register_preset(p: Preset) -> Preset:

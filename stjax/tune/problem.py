@@ -298,16 +298,23 @@ class TuningProblem:
                 f"horizon={self.horizon:g}, dt={self.dt:g})")
 
     def replace(self, *, horizon=None, objective=None, **simulate_options) -> "TuningProblem":
-        """A copy with another training ``horizon``, ``objective`` or simulate options (its own compile cache)."""
+        """A copy with another training ``horizon``, ``objective`` or simulate options. A copy that changes only the
+        objective's weights (not ``cvar_alpha``, which sets the tail's size) shares the compiled functions: the
+        weights are arguments of them (one executable for every point of a Pareto front)."""
         import copy
 
         new = copy.copy(self)
+        new.info = dict(self.info)
+        same = horizon is None and not simulate_options
         if horizon is not None:
             new.horizon = float(horizon)
         if objective is not None:
             new.objective = objective.check()
+            same = same and objective.cvar_alpha == self.objective.cvar_alpha
         new.simulate_options = {**self.simulate_options, **simulate_options}
-        new._cache = {}
+        if not same:
+            new._cache = {}
+            new.info.pop("cache_key", None)
         return new
 
     # -- designs ---------------------------------------------------------------------------------------------------

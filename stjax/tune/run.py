@@ -20,7 +20,7 @@ from ..tasks import arm_paper_task, time_derivatives
 from .family import RANDOM_PHASE_FAMILY, family_rate_bound
 from .objective import ObjectiveWeights, _controller
 from .params import arm_st_from_raw, arm_st_to_raw
-from .presets import Preset, register_preset
+from .presets import Preset, cache_key, register_preset
 from .problem import FunctionParameterisation, Objective, TuningProblem
 from .report import arm_cst_targets, arm_st_targets
 from .verify import certificate, family_fn, hand_grid, paper_design
@@ -104,6 +104,7 @@ def arm_problem(cfg: dict, kind: str = "st") -> TuningProblem:
                          dt=float(cfg["dt"]), objective=Objective.from_weights(weights_of(cfg)), parameterisation=param,
                          name=f"arm-{kind}", transient_s=min(5.0, h / 2), backend=_train_backend(kind),
                          info={"L": L, "fam": fam, "margin": margin, "need": need, "kind": kind,
+                               "cache_key": cache_key(f"arm-{kind}", cfg, _train_backend(kind)),
                                "design_log": design_log})
     prob.raw0 = raw0  # exactly the hand-grid point (not its round trip through the parameterisation)
     return prob

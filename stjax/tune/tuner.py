@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from .engine import TuneState, batch_keys, load_checkpoint, save_checkpoint
+from .engine import TuneState, batch_keys, checkpoint_meta, load_checkpoint, save_checkpoint
 from .estimators import mixed_grad, pathwise_grad, zeroth_order_grad
 from .objective import realisation_terms, tail_weights
 from .problem import TuningProblem
@@ -169,23 +169,35 @@ def _devices_for(batch, devices):
     return devs if len(devs) > 1 and batch % len(devs) == 0 else devs[:1]
 
 
+# Compiled functions of problems that say what they are (``info["cache_key"]``, the presets: every setting their
+# functions depend on), shared by every problem with that key in the process -- the runs of one process (tests, a
+# Pareto front, the CLI's tuner and baselines) compile each function once. Other problems keep their own.
+_SHARED: dict = {}
+
+
+def _store(problem: TuningProblem) -> dict:
+    key = problem.info.get("cache_key")
+    return problem._cache if key is None else _SHARED.setdefault(key, {})
+
+
 def _compiled(problem: TuningProblem, kind: str, args, timings: _Timings | None, phase: str, devices, **static):
     """The ahead-of-time compiled ``kind`` function of ``problem`` for these argument shapes (one per shape and
     device set per problem, shared by every method and run), its compile seconds booked on ``phase``."""
     shapes = tuple((tuple(np.shape(a)), str(jnp.asarray(a).dtype)) for a in args)
     ck = (kind, shapes, tuple(str(d) for d in devices), tuple(sorted(static.items())))
-    if ck not in problem._cache:
+    store = _store(problem)
+    if ck not in store:
         fn = _function(problem, kind, devices, **static)
         t0 = time.perf_counter()
         with compile_log.phase_of(phase):
             exe = jax.jit(fn).lower(*args).compile()
         dt = time.perf_counter() - t0
-        problem._cache[ck] = exe
+        store[ck] = exe
         if timings is not None:
             e = timings.entry(phase)
             e["compile_s"] += dt
             e["n_compilations"] += 1
-    return problem._cache[ck]
+    return store[ck]
 
 
 def _sharded(problem, devices, fn_rollouts):
@@ -275,10 +287,11 @@ def _fingerprint(problem, method, iterations, batch, key, opts) -> str:
 
 
 def _check_resume(path: Path, fp: str):
-    meta = path.with_suffix(".json")
-    if not meta.exists():
-        raise ValueError(f"checkpoint {path}: its companion {meta.name} is missing; delete {path} to start over.")
-    got = json.loads(meta.read_text()).get("fingerprint")
+    try:
+        got = checkpoint_meta(path).get("fingerprint")
+    except (OSError, ValueError, KeyError):
+        raise ValueError(f"checkpoint {path}: not a stjax tuning checkpoint (unreadable); delete it to start "
+                         f"over.") from None
     if got != fp:
         raise ValueError(f"checkpoint {path} was written by a different tuning run (problem, method, sizes, key or "
                          f"options differ: fingerprint {got} != {fp}); delete it or pass another checkpoint path.")
@@ -467,10 +480,10 @@ def _cma_loop(problem, iterations, batch, key, opts, raw0, devs, timings, ckpt, 
     es = cma.CMAEvolutionStrategy(np.asarray(raw0, np.float64), float(opts["sigma0"]),
                                   {"popsize": pop, "seed": int(opts["seed"]) + 1, "verbose": -9})
     gen, used, hist = 0, 0, []
-    state_path = None if ckpt is None else ckpt.with_suffix(".cma.pkl")
-    if ckpt is not None and ckpt.exists() and state_path.exists():
+    if ckpt is not None and ckpt.exists():
         _check_resume(ckpt, fp)
-        saved = pickle.loads(state_path.read_bytes())
+        with np.load(ckpt) as d:
+            saved = pickle.loads(d["cma"].tobytes())  # pycma's own state (it pickles itself)
         es, gen, used, hist = saved["es"], saved["gen"], saved["used"], saved["hist"]
     resumed = gen
     bar = _progress(progress, iterations, label, initial=gen)
@@ -491,10 +504,11 @@ def _cma_loop(problem, iterations, batch, key, opts, raw0, devs, timings, ckpt, 
         hist.append({"generation": gen, "iteration": gen - 1, "best": float(f.min()), "median": float(np.median(f)),
                      "objective": float(f.min()), "rollouts": used, "wall_s": wall,
                      "raw": np.asarray(es.mean, np.float64).tolist()})
-        if ckpt is not None:
-            state_path.write_bytes(pickle.dumps({"es": es, "gen": gen, "used": used, "hist": hist}))
-            ckpt.write_bytes(b"cma-es state in " + state_path.name.encode())
-            ckpt.with_suffix(".json").write_text(json.dumps({"fingerprint": fp, "method": "cma-es"}))
+        if ckpt is not None:  # one file, replaced atomically
+            tmp = ckpt.with_suffix(".tmp.npz")
+            np.savez(tmp, meta=np.asarray(json.dumps({"fingerprint": fp, "method": "cma-es", "history": hist})),
+                     cma=np.frombuffer(pickle.dumps({"es": es, "gen": gen, "used": used, "hist": hist}), np.uint8))
+            tmp.replace(ckpt)
         if bar is not None:
             bar.set_postfix(best=f"{f.min():.4g}")
             bar.update(1)
