@@ -21,9 +21,11 @@ if dtype == "float64":
 mods = {nm: importlib.import_module(nm) for nm in names}
 def make(st):
     arm = st.anthropomorphic_arm()
-    plant, task = st.ManipulatorPlant(arm, tau_max=[lim] * 4), st.arm_paper_task(arm)
+    import numpy as np
+    plant = st.ManipulatorPlant(arm) if law == "plain" else st.ManipulatorPlant(arm, tau_max=np.full(4, lim))
+    task = st.arm_paper_task(arm)
     ctrl = (st.arm_super_twisting(arm, k1=63.0, k2=1980.0, slope=2.9) if law == "plain" else
-            st.arm_conditioned_st(arm, k1=63.0, k2=1980.0, slope=2.9, tau_max=[lim] * 4))
+            st.arm_conditioned_st(arm, k1=63.0, k2=1980.0, slope=2.9, tau_max=np.full(4, lim)))
     fam = lambda k: st.random_cosine_disturbance(k, 4)
     return lambda: st.monte_carlo(plant, ctrl, task, fam, 2048, jax.random.PRNGKey(0), horizon=H, dt=1e-3,
                                   progress=False, backend="fast", chunk_size=1024)

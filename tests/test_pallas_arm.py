@@ -108,7 +108,10 @@ def test_monte_carlo_through_the_kernel(loop):
                           interpret=True, block=16, classic=None, **opts)
     for k in b.metrics:
         np.testing.assert_allclose(c.metrics[k], a.metrics[k], rtol=1e-12, atol=1e-14, err_msg=k)
-        np.testing.assert_array_equal(d.metrics[k], a.metrics[k], err_msg=k)
+        # The run-time branch computes the same powers; the interpreted kernel is then compiled by XLA:CPU, whose
+        # fusion (and contraction into fused multiply-adds) differs with the program around the branch: since the
+        # kernel call became a custom_jvp, the chattering index (a sum of |tau_k - tau_k-1|) moved by ~3e-15.
+        np.testing.assert_allclose(d.metrics[k], a.metrics[k], rtol=1e-13, atol=0, err_msg=k)
 
 
 def test_exponent_form_and_same_arm_decided_on_the_host(loop):

@@ -82,8 +82,8 @@ def simulate_batch(plant, controller, task, disturbance=None, *, x0=None, in_axe
                    batch_size=None, backend="auto", options=None, **kwargs):
     """A batch of closed loops: ``jax.vmap(stjax.simulate, in_axes)`` (``backend="generic"``), or for the arm's
     super-twisting loop one of two faster engines computing the same loop (agreeing to rounding): the batch-minor
-    CPU fast path (``"fast"``) or the whole-loop GPU kernel (``"pallas"``: forward only; ``interpret=True`` runs
-    it on any back end). ``"auto"``: the fast path where it applies, else the general engine.
+    CPU fast path (``"fast"``) or the whole-loop GPU kernel (``"pallas"``: forward mode only for derivatives;
+    ``interpret=True`` runs it on any back end). ``"auto"``: the fast path where it applies, else the general engine.
 
     Args:
         plant, controller, task, disturbance, x0: as for :func:`stjax.simulate`; those whose entry of

@@ -14,8 +14,14 @@ registers) and the driver loop: the controller's sample is the law's own (:class
 saturation, hold update and status test :mod:`stjax.closed_loop`'s, the plant step
 :func:`stjax.integrators.rk4_step`. Supported: what the fast path supports (every law that states an ``ArmLaw``:
 plain and conditioned super-twisting), with the plant shared by the batch (``in_axes[0] is None``) and the
-disturbance either none or a :class:`stjax.CosineStateDisturbance` (shared or per realisation). Forward
-simulation only (no automatic differentiation through the kernel).
+disturbance either none or a :class:`stjax.CosineStateDisturbance` (shared or per realisation).
+
+Forward-mode derivatives (``jax.jvp``, ``jax.jacfwd``) go through the kernel: the kernel call is a ``custom_jvp``
+whose rule runs a tangent kernel, the same loop under ``jax.jvp`` at trace time (tangents as a second set of
+registers beside the primal values), w.r.t. every packed value (plant, controller and disturbance parameters, the
+initial state; the task's reference table is taken as constant). The rule also runs the forward kernel for the
+primal, so a ``jvp`` costs a forward and a tangent kernel and ``jacfwd`` over ``d`` directions one forward and ``d``
+tangent kernels. Reverse mode (``jax.grad``) is not available through the kernel: use the fast path.
 """
 
 from __future__ import annotations
@@ -230,9 +236,11 @@ def _pallas_core(problem: Problem, opts: KernelOptions, same_kin: bool):
     rk_off = shared.items["rk4"][1]
     shared_stage = opts.same_arm and cfg.n_sub == 1 and cfg.integrator == "rk4"
 
-    def kernel(p_ref, rows_ref, refs_ref, out_ref):
-        P = shared.view(lambda j: p_ref[j])
-        R = per.view(lambda j: rows_ref[j, :])
+    def loop(p_ref, refs_ref, pvals, rvals):
+        """The whole time loop of one block: the output rows (``out_layout``'s order) from the loaded shared
+        values ``pvals`` and per-realisation rows ``rvals`` (what the tangent kernel differentiates)."""
+        P = shared.view(lambda j: pvals[j])
+        R = per.view(lambda j: rvals[j])
         V = {**P, **R}
         arm, nom = (_arm_view({k: V[part + "." + k] for k in ARM_FIELDS}, f,
                                   lambda i, part=part: (V[part + ".alpha_c"][i], V[part + ".alpha_s"][i]))
@@ -398,39 +406,56 @@ def _pallas_core(problem: Problem, opts: KernelOptions, same_kin: bool):
         carry0 = (tuple(x), tuple(zero for _ in range(n)), m0, jnp.zeros((block,), jnp.int32),
                   jnp.full((block,), jnp.inf, dtype))
         xf, zf, mf, status, fail_time = jax.lax.fori_loop(0, cfg.n_macro, body, carry0)
+        vals = list(xf) + list(zf) + [v for k_ in per_metric for v in mf[k_]] + [mf[k_] for k_ in SHARED_FIELDS]
+        return [(v + zero).astype(dtype) for v in vals + [status.astype(dtype), fail_time]]
 
-        def put(name, vals):
-            _, off = out_layout.items[name]
-            for j, v in enumerate(vals):
-                out_ref[off + j, :] = (v + zero).astype(dtype)
+    def load(p_ref, rows_ref):
+        return [p_ref[j] for j in range(shared.size)], [rows_ref[j, :] for j in range(per.size)]
 
-        put("x", xf)
-        put("z", zf)
-        for k_ in per_metric:
-            put(k_, mf[k_])
-        for k_ in SHARED_FIELDS:
-            put(k_, [mf[k_]])
-        put("status", [status.astype(dtype)])
-        put("fail_time", [fail_time])
+    def put(out_ref, vals):
+        for j, v in enumerate(vals):
+            out_ref[j, :] = v
+
+    def kernel(p_ref, rows_ref, refs_ref, out_ref):
+        put(out_ref, loop(p_ref, refs_ref, *load(p_ref, rows_ref)))
+
+    def tangent_kernel(p_ref, rows_ref, refs_ref, tp_ref, trows_ref, tout_ref):
+        # Forward-mode tangents carried as a second set of registers through the same loop: jax.jvp of the loop
+        # body at trace time, so the kernel holds the primal and the tangent computation side by side.
+        _, touts = jax.jvp(lambda pv, rv: loop(p_ref, refs_ref, pv, rv), load(p_ref, rows_ref),
+                           load(tp_ref, trows_ref))
+        put(tout_ref, touts)
 
     kw = {}
     if not opts.interpret:
         from jax.experimental.pallas import triton as plgpu
 
         kw["compiler_params"] = plgpu.CompilerParams(num_warps=opts.num_warps, num_stages=1)
-    out = pl.pallas_call(
-        kernel,
-        out_shape=jax.ShapeDtypeStruct((n_out, Bp), dtype),
-        grid=(n_blocks,),
-        in_specs=[pl.BlockSpec((pvec.size,), lambda i: (0,)),
-                  pl.BlockSpec((rows.shape[0], block), lambda i: (0, i)),
-                  pl.BlockSpec((refs.size,), lambda i: (0,))],
-        out_specs=pl.BlockSpec((n_out, block), lambda i: (0, i)),
-        interpret=opts.interpret,
-        name="stjax_arm_st_loop",
-        **kw,
-    )(pvec, rows, refs)
-    out = out[:, :B]
+    in_specs = [pl.BlockSpec((pvec.size,), lambda i: (0,)), pl.BlockSpec((rows.shape[0], block), lambda i: (0, i)),
+                pl.BlockSpec((refs.size,), lambda i: (0,))]
+    out_spec = pl.BlockSpec((n_out, block), lambda i: (0, i))
+    out_shape = jax.ShapeDtypeStruct((n_out, Bp), dtype)
+
+    @jax.custom_jvp
+    def run_kernel(pvec, rows, refs):
+        return pl.pallas_call(kernel, out_shape=out_shape, grid=(n_blocks,), in_specs=in_specs,
+                              out_specs=out_spec, interpret=opts.interpret, name="stjax_arm_st_loop", **kw)(
+            pvec, rows, refs)
+
+    @run_kernel.defjvp
+    def run_kernel_jvp(primals, tangents):
+        """Tangents w.r.t. everything packed (plant, controller, disturbance parameters and the initial state);
+        the reference table (the task) is taken as constant. The primal comes from the forward kernel, so that
+        the primal stays unbatched under ``jax.jacfwd`` (a ``vmap`` over tangent directions: the tangent kernel
+        then runs once per direction)."""
+        pvec, rows, refs = primals
+        tp, tr, _ = tangents
+        tout = pl.pallas_call(tangent_kernel, out_shape=out_shape, grid=(n_blocks,), in_specs=in_specs + in_specs[:2],
+                              out_specs=out_spec, interpret=opts.interpret, name="stjax_arm_st_loop_jvp", **kw)(
+            pvec, rows, refs, tp, tr)
+        return run_kernel(pvec, rows, refs), tout
+
+    out = run_kernel(pvec, rows, refs)[:, :B]
 
     def get(name):
         shape, off = out_layout.items[name]
