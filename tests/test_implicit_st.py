@@ -266,7 +266,7 @@ def arm_runs(arm):
     task = arm_task()
     mc = stjax.monte_carlo(stjax.ManipulatorPlant(arm), stjax.arm_implicit_st(arm), task, _dist_fn, N_MC,
                            jax.random.PRNGKey(23), devices=[jax.devices()[0]], chunk_size=N_MC, progress=False,
-                           integrator="euler", **ARM_OPTS)  # euler: the cheaper compile
+                           integrator="euler", backend="generic", **ARM_OPTS)  # euler: the cheaper compile
     lim = 1.5
     plant_lim = stjax.ManipulatorPlant(arm, tau_max=lim)
     x_ref = default_initial_state(plant_lim, task)
@@ -357,18 +357,26 @@ def test_sampling_period_is_checked(arm):
         stjax.arm_implicit_st(arm, k2=-1.0)
 
 
-def test_auto_backend_routes_the_implicit_laws_to_the_general_engine(arm):
+def test_auto_backend_routes_the_implicit_laws_like_the_explicit_one(arm):
+    """Both arm laws state their per-joint form (ArmLaw), so "auto" routes them as the explicit law: the fast path,
+    or the kernel where preferred (the engines' agreement: tests/test_implicit_engines.py); the exoskeleton's
+    implicit STSMC stays on the general engine."""
     plant, task = stjax.ManipulatorPlant(arm), arm_task()
     dists = jax.vmap(_dist_fn)(jax.random.split(jax.random.PRNGKey(1), 2))
-    for ctrl in (stjax.arm_implicit_st(arm), stjax.arm_conditioned_implicit_st(arm)):
+    for ctrl in (stjax.arm_implicit_st(arm), stjax.arm_conditioned_implicit_st(arm), stjax.arm_super_twisting(arm)):
         prob = stjax.make_problem(plant, ctrl, task, dists, **ARM_OPTS)
-        assert stjax.engines.select_engine(prob, "auto") == "generic"
-        assert stjax.engines.select_engine(prob, "auto", prefer_kernel=True) == "generic"
-        with pytest.raises(ValueError, match="not available"):
-            stjax.engines.select_engine(prob, "fast")
-    # the explicit law of the same loop goes to the fast path: the routing check can fail
-    prob = stjax.make_problem(plant, stjax.arm_super_twisting(arm), task, dists, **ARM_OPTS)
-    assert stjax.engines.select_engine(prob, "auto") == "fast"
+        assert stjax.engines.select_engine(prob, "auto") == "fast"
+        assert stjax.engines.select_engine(prob, "auto", prefer_kernel=True) == "pallas"
+    # the continuous-mode loop is not one the batch engines run: the routing check can fail
+    prob = stjax.make_problem(plant, stjax.arm_implicit_st(arm), task, dists, controller_mode="continuous",
+                              **ARM_OPTS)
+    assert stjax.engines.select_engine(prob, "auto") == "generic"
+    exo = stjax.make_problem(stjax.ExoskeletonPlant(), stjax.exo_implicit_st(), stjax.SineJointTask(
+        amplitude=np.ones(2), omega=np.ones(2), phase=np.zeros(2), offset=np.zeros(2)), None, x0=jnp.zeros((2, 8)),
+        in_axes=(None, None, None, 0), horizon=0.02, dt=1e-3, Ts=0.01)
+    assert stjax.engines.select_engine(exo, "auto") == "generic"
+    with pytest.raises(ValueError, match="not available"):
+        stjax.engines.select_engine(exo, "fast")
 
 
 # ---------------------------------------------------------------------------------------------------------------------

@@ -137,7 +137,8 @@ def arm_law(controller) -> tuple[ArmLaw | None, str]:
         return None, f"surface is {type(surface).__name__}, not one the engines compose (no arm_law)"
     out = compose(law)
     if out is None:
-        return None, f"reaching law is {type(law).__name__}, not SuperTwisting"
+        return None, (f"reaching law is {type(law).__name__}, which states no per-joint form on this surface "
+                      "(SuperTwisting and ImplicitSuperTwisting do)")
     return out, ""
 
 
@@ -208,8 +209,12 @@ class ArmSlidingSurface(SlidingSurface):
         return inverse_dynamics(self.nominal, q, qd, arm_acceleration(refs[2], ed, u, self.slope))
 
     def arm_law(self, reaching_law) -> ArmLaw | None:
-        """The batch engines' form of this surface with ``reaching_law`` (:class:`ArmLaw`), or ``None`` for a law
-        whose per-joint form it does not know (only the super-twisting family)."""
+        """The batch engines' form of this surface with ``reaching_law`` (:class:`ArmLaw`): the law's own, where it
+        states one (``reaching_law.arm_law(surface)``: the implicit super-twisting law), the super-twisting family's,
+        or ``None`` for a law whose per-joint form it does not know."""
+        own = getattr(reaching_law, "arm_law", None)
+        if callable(own):
+            return own(self)
         if type(reaching_law) is not SuperTwisting:
             return None
         return _st_law(self, reaching_law)

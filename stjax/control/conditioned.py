@@ -39,7 +39,7 @@ from .arm import ArmLaw, ArmReach, ArmSlidingSurface, arm_acceleration, st_reach
 from .base import ControlOutput, Controller
 
 __all__ = ["ConditionedArmST", "arm_conditioned_st", "conditioned_st_condition", "admissible_u_range",
-           "conditioned_rate", "cst_command"]
+           "conditioned_rate", "cst_command", "realised_control"]
 
 
 def _split(surface, y, refs):
@@ -68,13 +68,24 @@ def conditioned_rate(g, ref, z, r: ArmReach, tau_cmd, model):
     Unsaturated it is exactly the plain law (``sign(sigma)``), not ``sign(z - u_r)``, which differs from it by
     rounding."""
     n = len(z)
-    k2, lim, width = g["k2"], g["tau_max"], g.get("width")
+    k2, width = g["k2"], g.get("width")
     sgn = (lambda x, i: sign(x)) if width is None else (lambda x, i: smooth_sign(x, width[i]))
+    saturated, u_r = realised_control(g, ref, r, tau_cmd, model)
+    return [-k2[i] * jnp.where(saturated, sgn(z[i] - u_r[i], i), sgn(r.sigma[i], i)) for i in range(n)]
+
+
+def realised_control(g, ref, r: ArmReach, tau_cmd, model):
+    """``(saturated, u_r)``: whether some joint's command exceeds the limit ``g["tau_max"]``, and per joint the
+    control ``u_r = a - M^-1 (sat(tau) - h)`` that the saturated torque realises on the nominal model (``a`` the
+    acceleration at ``u = 0``; ``model.forward``: one solve with the nominal ``M(q)``). Element-wise over per-joint
+    sequences; shared by the explicit (:func:`conditioned_rate`) and the implicit conditioned law
+    (:func:`stjax.control.implicit.cist_command`)."""
+    n = len(tau_cmd)
+    lim = g["tau_max"]
     tau_sat = [jnp.clip(tau_cmd[i], -lim[i], lim[i]) for i in range(n)]
     saturated = functools.reduce(operator.or_, [jnp.abs(tau_cmd[i]) > lim[i] for i in range(n)])
     qdd_r = model.forward(tau_sat)
-    u_r = [arm_acceleration(ref[2][i], r.ed[i], 0.0, g["slope"][i]) - qdd_r[i] for i in range(n)]
-    return [-k2[i] * jnp.where(saturated, sgn(z[i] - u_r[i], i), sgn(r.sigma[i], i)) for i in range(n)]
+    return saturated, [arm_acceleration(ref[2][i], r.ed[i], 0.0, g["slope"][i]) - qdd_r[i] for i in range(n)]
 
 
 def cst_reach(g, ref, q, qd, z, powers) -> ArmReach:

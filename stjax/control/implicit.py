@@ -38,6 +38,7 @@ by ``Ts * cstate_dot``, so the controllers return ``cstate_dot = (v[k+1] - v[k])
 
 from __future__ import annotations
 
+import functools
 import math
 
 import equinox as eqx
@@ -47,13 +48,14 @@ from .._checks import check_gain
 from .._math import sign
 from .._types import JointGain
 from ..plants.exoskeleton import ExoskeletonParams
-from ..plants.manipulator import SerialManipulator, inverse_dynamics, mass_matrix
-from .arm import ArmSlidingSurface
+from ..plants.manipulator import SerialManipulator
+from .arm import ArmLaw, ArmReach, ArmSlidingSurface, arm_acceleration, arm_sigma, st_command, vector_sample
 from .base import ControlOutput, Controller, ReachingLaw, SlidingModeController
+from .conditioned import realised_control
 from .exo_surface import FourthOrderSurface
 
 __all__ = ["implicit_st_step", "ImplicitSuperTwisting", "ImplicitSTController", "ConditionedImplicitArmST",
-           "arm_implicit_st", "arm_conditioned_implicit_st", "exo_implicit_st"]
+           "arm_implicit_st", "arm_conditioned_implicit_st", "exo_implicit_st", "ist_reach", "cist_command"]
 
 
 def implicit_st_step(x, v, k1, k2, T, U=None):
@@ -91,13 +93,48 @@ def _conditioned_v_next(u, v, k2T):
     return v + k2T * jnp.clip((u - v) / (2.0 * k2T), -1.0, 1.0)
 
 
-def _arm_terms(surface, y, refs):
-    """``(a, M, h)`` of the arm's equivalent control ``tau = M (a - u) + h`` on the nominal model:
-    ``a = q_ref'' + slope e'``, ``M = M(q)``, ``h = C(q, qd) qd + G(q) + B qd``."""
-    n = surface.nominal.n_dof
-    q, qd = y[:n], y[n:]
-    a = refs[2] + surface.slope * (refs[1] - qd)
-    return a, mass_matrix(surface.nominal, q), inverse_dynamics(surface.nominal, q, qd, jnp.zeros_like(q))
+# --------------------------------------------------------------------------------------------------------------
+# The arm's per-joint form (stjax.control.arm.ArmLaw): what stjax.simulate, the CPU fast path and the GPU kernel all
+# run. Element-wise over per-joint sequences; ``Ts`` (static) is bound by the controller (functools.partial).
+
+
+def ist_reach(g, ref, q, qd, z, powers, *, Ts) -> ArmReach:
+    """The implicit law's sample on the arm's surface, per joint: ``sigma = e' + slope e``, ``(u, v[k+1]) =``
+    :func:`implicit_st_step` ``(sigma, z, k1, k2, Ts)``, ``v = q_ref'' + slope e' - u`` (the acceleration whose
+    nominal inverse dynamics is the command) and ``dz/dt = (v[k+1] - z) / Ts`` (the hold update ``z + Ts dz/dt``
+    lands on ``v[k+1]``). ``powers`` is not used (the law has no power of sigma to choose)."""
+    n = len(q)
+    e, ed, sigma = (list(a) for a in zip(*(arm_sigma(ref[0][i], ref[1][i], q[i], qd[i], g["slope"][i])
+                                           for i in range(n))))
+    u, zdot = [], []
+    for i in range(n):
+        ui, v_next = implicit_st_step(sigma[i], z[i], g["k1"][i], g["k2"][i], Ts)
+        u.append(ui)
+        zdot.append((v_next - z[i]) / Ts)
+    v = [arm_acceleration(ref[2][i], ed[i], u[i], g["slope"][i]) for i in range(n)]
+    return ArmReach(e, ed, sigma, v, zdot)
+
+
+def cist_reach(g, ref, q, qd, z, powers, *, Ts) -> ArmReach:
+    """The conditioned implicit law's model-free part: the plain implicit ``u``; ``dz/dt`` is left to
+    :func:`cist_command` (which needs the command)."""
+    return ist_reach(g, ref, q, qd, z, powers, Ts=Ts)._replace(zdot=None)
+
+
+def cist_command(g, ref, q, qd, z, r: ArmReach, model, *, Ts):
+    """The command (nominal inverse dynamics of ``v``) and the conditioned implicit integrator's rate: if some
+    joint's command exceeds ``tau_max``, eq. 18 with the control the saturated torque realises on the nominal model
+    (:func:`stjax.control.conditioned.realised_control`), ``v[k+1] = z + Ts k2 clip((u_r - z) / (2 Ts k2), -1, 1)``;
+    otherwise exactly the plain implicit update of :func:`implicit_st_step`. ``dz/dt = (v[k+1] - z) / Ts``."""
+    n = len(z)
+    tau = model.rnea(r.v)
+    saturated, u_r = realised_control(g, ref, r, tau, model)
+    zdot = []
+    for i in range(n):
+        _, v_plain = implicit_st_step(r.sigma[i], z[i], g["k1"][i], g["k2"][i], Ts)
+        v_next = jnp.where(saturated, _conditioned_v_next(u_r[i], z[i], g["k2"][i] * Ts), v_plain)
+        zdot.append((v_next - z[i]) / Ts)
+    return tau, zdot
 
 
 def _check_period(where: str, Ts_law: float, Ts) -> None:
@@ -139,6 +176,12 @@ class ImplicitSuperTwisting(ReachingLaw):
     def __call__(self, z, s):
         u, z_next = implicit_st_step(s, z, self.k1, self.k2, self.Ts)
         return u, (z_next - z) / self.Ts
+
+    def arm_law(self, surface: ArmSlidingSurface) -> ArmLaw:
+        """The batch engines' form of this law on the arm's surface (:class:`stjax.control.arm.ArmLaw`, queried by
+        :meth:`ArmSlidingSurface.arm_law`): :func:`ist_reach` and the equivalent control."""
+        return ArmLaw(surface.nominal, dict(k1=self.k1, k2=self.k2, slope=surface.slope), None,
+                      functools.partial(ist_reach, Ts=self.Ts), st_command)
 
 
 class ImplicitSTController(SlidingModeController):
@@ -182,18 +225,17 @@ class ConditionedImplicitArmST(Controller):
     def init(self, y0, refs0):
         return jnp.zeros((self.surface.nominal.n_dof,), jnp.result_type(y0))
 
+    def arm_law(self) -> ArmLaw:
+        """The batch engines' form of the law (:class:`stjax.control.arm.ArmLaw`): :func:`cist_reach` and
+        :func:`cist_command`, the one definition that :func:`stjax.simulate`, the CPU fast path and the GPU kernel
+        run."""
+        gains = dict(k1=self.k1, k2=self.k2, slope=self.surface.slope, tau_max=self.tau_max)
+        return ArmLaw(self.surface.nominal, gains, None, functools.partial(cist_reach, Ts=self.Ts),
+                      functools.partial(cist_command, Ts=self.Ts))
+
     def __call__(self, cstate, t, y, refs) -> ControlOutput:
-        v = cstate
-        s = self.surface.value(t, y, refs)
-        u, v_plain = implicit_st_step(s, v, self.k1, self.k2, self.Ts)
-        a, M, h = _arm_terms(self.surface, y, refs)
-        tau = M @ (a - u) + h
-        tau_sat = jnp.clip(tau, -self.tau_max, self.tau_max)
-        saturated = jnp.any(jnp.abs(tau) > self.tau_max)
-        u_r = a - jnp.linalg.solve(M, tau_sat - h)
         # Unsaturated: exactly the plain law (u_r differs from u by the rounding of the solve).
-        v_next = jnp.where(saturated, _conditioned_v_next(u_r, v, self.k2 * self.Ts), v_plain)
-        return ControlOutput(tau, (v_next - v) / self.Ts, s)
+        return vector_sample(self.arm_law(), cstate, y, refs)
 
     def validate(self, plant, *, dt, Ts, y0=None, integrator="rk4") -> None:
         self.surface.validate(plant, dt=dt, Ts=Ts, y0=y0, integrator=integrator)
