@@ -1,8 +1,11 @@
-"""``stjax tune arm-st | arm-cst | exo-istsmc | arm-pdplus --out DIR [--config F.toml]``.
+"""``stjax tune arm-st | arm-cst | arm-ist | arm-cist | exo-istsmc | arm-pdplus --out DIR [--config F.toml]``.
 
 arm-st: per-joint (k1, k2, surface slope) of the arm's super-twisting controller, tuned on the random-phase family
 at the actuator limit, inside the Seeber-Horn region of the family's per-joint worst-case L (by construction);
 arm-cst: the same for the conditioned super-twisting law at a tighter limit, with the plain law tuned beside it.
+arm-ist, arm-cist: the same for the proper implicit super-twisting law (Seeber & Andritsch 2025; eq. 15's region is
+the Seeber-Horn one) and its conditioned form (with the plain implicit law tuned beside it), at arm-st's and arm-cst's
+limits.
 Writes DIR/tuned.json, DIR/convergence.png, DIR/before_after.png, DIR/iae_distribution.png and a checkpoint
 (DIR/checkpoint.npz) after every iteration: a rerun with the same DIR resumes (``--no-resume`` starts over); the
 same seed gives the same result.
@@ -21,7 +24,7 @@ import time
 import tomllib
 from pathlib import Path
 
-TARGETS = ("arm-st", "arm-cst", "exo-istsmc", "arm-pdplus")
+TARGETS = ("arm-st", "arm-cst", "arm-ist", "arm-cist", "exo-istsmc", "arm-pdplus")
 
 _COMMON = {
     "seed": 0,
@@ -147,6 +150,9 @@ DEFAULTS = {
     # 1.6 N m: the tightest limit (in steps of 0.05) that leaves the tracking torque plus the disturbance bound
     # inside it on every joint (joint 2: 0.72 + 0.8 N m, margin 0.08); docs/tuning.md, "The arm-cst limit study".
     "arm-cst": {**_COMMON, "torque_limit": 1.6, "kind": "cst"},
+    # The implicit law (Seeber & Andritsch 2025) and its conditioned form, with arm-st's and arm-cst's recipes.
+    "arm-ist": {**_COMMON, "torque_limit": 2.5, "kind": "ist"},
+    "arm-cist": {**_COMMON, "torque_limit": 1.6, "kind": "cist"},
     "exo-istsmc": _EXO,
     "arm-pdplus": _PDPLUS,
 }
@@ -203,6 +209,23 @@ def compile_cache(where) -> str | None:
     return where
 
 
+def cpu_device_per_core() -> int | None:
+    """Before JAX's back ends start: one host device per CPU core (``XLA_FLAGS``
+    ``--xla_force_host_platform_device_count``), so that the tuner's batches and ``monte_carlo``'s chunks are split
+    over the cores (``shard_map``) on a machine without an accelerator; nothing if the flag is set already or the
+    back ends are running. Returns the count set."""
+    import os
+
+    from jax._src import xla_bridge
+
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" in flags or xla_bridge.backends_are_initialized():
+        return None
+    n = max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+    os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
+    return n
+
+
 def cli_main(args) -> int:
     from .presets import run_preset
 
@@ -212,6 +235,7 @@ def cli_main(args) -> int:
         print(default_toml(args.target), end="")
         return 0
     cfg = load_config(args.target, args.config)
+    cpu_device_per_core()
     cache = compile_cache(getattr(args, "compile_cache", "off"))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

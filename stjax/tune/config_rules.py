@@ -1,8 +1,9 @@
 """Every setting of ``stjax tune``, checked before anything compiles: one table of rules per recipe.
 
-For each recipe (``arm-st``, ``arm-cst``, ``exo-istsmc``, ``arm-pdplus``) :data:`RULES` holds, per key, its type,
-its range and a one-line meaning; :func:`check_config` checks a whole configuration against them and against the
-relations between keys, and raises ``ValueError`` with ONE line naming the key, its value and what is allowed::
+For each recipe (``arm-st``, ``arm-cst``, ``arm-ist``, ``arm-cist``, ``exo-istsmc``, ``arm-pdplus``) :data:`RULES`
+holds, per key, its type, its range and a one-line meaning; :func:`check_config` checks a whole configuration
+against them and against the relations between keys, and raises ``ValueError`` with ONE line naming the key, its
+value and what is allowed::
 
     iterations = -5: must be an integer >= 1
     heldout_horizon_s = 1.0: must be > 5 s: the held-out 'after transient' metrics start at 5 s ...
@@ -223,6 +224,10 @@ RULES: dict[str, dict[str, Rule]] = {
     "arm-st": {**_ARM, **_SCALE, "kind": _s("the law tuned (arm-st: the plain super-twisting law)", "st")},
     "arm-cst": {**_ARM, **_SCALE, "kind": _s("the law tuned (arm-cst: the conditioned super-twisting law; the plain one "
                                    "is tuned beside it)", "cst")},
+    "arm-ist": {**_ARM, **_SCALE, "kind": _s("the law tuned (arm-ist: the proper implicit super-twisting law, "
+                                             "Seeber & Andritsch 2025, built for Ts = dt)", "ist")},
+    "arm-cist": {**_ARM, **_SCALE, "kind": _s("the law tuned (arm-cist: the conditioned implicit super-twisting law; "
+                                              "the plain implicit one is tuned beside it)", "cist")},
     "exo-istsmc": {
         **_SEEDS,
         "dt": _f("plant RK4 step [s]; divides Ts", 0.0, 0.1, low_open=True, unit="s"),
@@ -301,7 +306,7 @@ def _inside(key, cfg, horizon_key):
 
 
 def _relations(target, cfg):
-    if target in ("arm-st", "arm-cst"):
+    if target in ("arm-st", "arm-cst", "arm-ist", "arm-cist"):
         _steps("train_horizon_s", cfg, "dt")
         _steps("heldout_horizon_s", cfg, "dt")
         tr = cfg.get("heldout_transient_s", ARM_HELDOUT_TRANSIENT_S)
@@ -366,7 +371,7 @@ _RELATIONS_DOC = {
     "arm-pdplus": ["`train_horizon_s` and `heldout_horizon_s` whole numbers of `dt` steps",
                    "`transient_s < train_horizon_s`, `heldout_transient_s < heldout_horizon_s`"],
 }
-_RELATIONS_DOC["arm-cst"] = _RELATIONS_DOC["arm-st"]
+_RELATIONS_DOC["arm-cst"] = _RELATIONS_DOC["arm-ist"] = _RELATIONS_DOC["arm-cist"] = _RELATIONS_DOC["arm-st"]
 
 
 def _defaults(target):

@@ -2,7 +2,8 @@
 
 A *design* is a dict ``{"k1", "k2", "surface_slope"}`` of per-joint arrays. :func:`arm_rollouts` simulates
 ``n_designs x n_realisations`` closed loops in one :func:`stjax.simulate_batch` call (the CPU fast path for the
-plain and the conditioned super-twisting law; the GPU kernel for the plain law only), sharing the realisations across designs
+explicit, conditioned, implicit and conditioned implicit super-twisting laws; the GPU kernel for the plain law
+only), sharing the realisations across designs
 (common random numbers, which the antithetic estimator and the derivative-free baselines need).
 
 Per realisation (:func:`realisation_terms`, all totals over joints): the tracking term
@@ -32,11 +33,12 @@ import numpy as np
 
 from ..control.arm import arm_super_twisting
 from ..control.conditioned import arm_conditioned_st
+from ..control.implicit import arm_conditioned_implicit_st, arm_implicit_st
 from ..metrics import LOST_TRACKING_BOUND, Status
 from ..montecarlo import simulate_batch
 from .family import random_phase_disturbance
 
-__all__ = ["ObjectiveWeights", "arm_rollouts", "realisation_terms", "design_objective", "objective_from_metrics",
+__all__ = ["ARM_KINDS", "ObjectiveWeights", "arm_rollouts", "realisation_terms", "design_objective", "objective_from_metrics",
            "crn_rollouts", "tail_weights", "aggregate", "lost_mask", "LOST_THRESHOLD"]
 
 LOST_THRESHOLD = LOST_TRACKING_BOUND  # [rad] max |e| after the transient on any joint
@@ -51,24 +53,33 @@ class ObjectiveWeights(NamedTuple):
     clip_iae: float = 10.0  # per-realisation IAE is clipped here (a lost realisation's IAE says only "lost")
 
 
-def _controller(arm, design, kind, tau_max, smooth_width):
+ARM_KINDS = ("st", "cst", "ist", "cist")  # explicit, conditioned, implicit, conditioned implicit super-twisting
+
+
+def _controller(arm, design, kind, tau_max, smooth_width, Ts=1e-3):
+    """The arm controller of law ``kind`` (:data:`ARM_KINDS`) with a design's gains: ``smooth_width`` smooths the
+    explicit laws (``None``: exact); the implicit laws have nothing to smooth (their input is continuous in sigma)
+    and ignore it, and are built for the loop's sampling period ``Ts``."""
+    k = dict(k1=design["k1"], k2=design["k2"], slope=design["surface_slope"])
     if kind == "st":
-        return arm_super_twisting(arm, k1=design["k1"], k2=design["k2"], slope=design["surface_slope"],
-                                  smooth_width=smooth_width)
+        return arm_super_twisting(arm, **k, smooth_width=smooth_width)
     if kind == "cst":
-        return arm_conditioned_st(arm, k1=design["k1"], k2=design["k2"], slope=design["surface_slope"],
-                                  tau_max=tau_max, smooth_width=smooth_width)
-    raise ValueError(f"arm_rollouts: `kind` must be 'st' or 'cst', got {kind!r}.")
+        return arm_conditioned_st(arm, **k, tau_max=tau_max, smooth_width=smooth_width)
+    if kind == "ist":
+        return arm_implicit_st(arm, **k, Ts=float(Ts))
+    if kind == "cist":
+        return arm_conditioned_implicit_st(arm, **k, tau_max=tau_max, Ts=float(Ts))
+    raise ValueError(f"arm_rollouts: `kind` must be one of {ARM_KINDS}, got {kind!r}.")
 
 
 def arm_rollouts(plant, task, designs, keys, *, kind="st", horizon, dt=1e-3, transient_s=None, smooth_width=None,
                  backend="auto"):
     """Metrics of every design on every realisation: ``designs`` a dict of ``(n_designs, n)`` arrays, ``keys``
     ``(n_real, 2)`` PRNG keys of the random-phase family; returns ``(metrics, status)`` with a leading
-    ``(n_designs, n_real)``. ``transient_s`` defaults to ``min(5, horizon / 2)``."""
+    ``(n_designs, n_real)``. ``transient_s`` defaults to ``min(5, horizon / 2)``; the loop samples at ``dt``."""
     transient_s = min(5.0, horizon / 2) if transient_s is None else transient_s
     return crn_rollouts(plant, task, designs, keys,
-                        lambda d: _controller(plant.arm, d, kind, plant.tau_max, smooth_width),
+                        lambda d: _controller(plant.arm, d, kind, plant.tau_max, smooth_width, Ts=dt),
                         lambda k: random_phase_disturbance(k, plant.n_dof), horizon=horizon, dt=dt,
                         transient_s=transient_s,
                         backend=backend if kind == "st" or backend != "pallas" else "auto")

@@ -70,7 +70,9 @@ def print_heldout(name: str, met: dict) -> None:
 def check_tuned_json(d: dict, target: str = "arm-st") -> None:
     """Raise ``ValueError`` naming the first field where ``d`` departs from the tuned.json schema of the tuning
     issue (gains, certificate, heldout with tuned/paper/baseline/hand, torque_limit, rollouts_used, wall_time_s,
-    family)."""
+    family) for ``target``: ``arm-st``, ``arm-cst`` (also ``certificate.conditioned_st`` and
+    ``heldout.plain_st_tuned``), ``arm-ist`` (also ``certificate.seeber_andritsch_2025_implicit``) or ``arm-cist``
+    (that and ``heldout.plain_ist_tuned``)."""
     def need(cond, what):
         if not cond:
             raise ValueError(f"tuned.json ({target}): {what}")
@@ -88,8 +90,12 @@ def check_tuned_json(d: dict, target: str = "arm-st") -> None:
     need(isinstance(c.get("margins"), dict), "certificate.margins must be a dict")
     if target == "arm-cst":
         need(isinstance(c.get("conditioned_st"), bool), "certificate.conditioned_st must be a bool")
+    if target in ("arm-ist", "arm-cist"):
+        need(isinstance(c.get("seeber_andritsch_2025_implicit"), bool),
+             "certificate.seeber_andritsch_2025_implicit must be a bool")
     h = d["heldout"]
-    names = ["tuned", "paper", "baseline"] + (["plain_st_tuned"] if target == "arm-cst" else [])
+    plain = {"arm-cst": ["plain_st_tuned"], "arm-cist": ["plain_ist_tuned"]}.get(target, [])
+    names = ["tuned", "paper", "baseline"] + plain
     for name in names:
         need(isinstance(h.get(name), dict), f"heldout.{name} must be a dict")
         for k in _HELD_KEYS:
@@ -133,14 +139,16 @@ def arm_st_targets(d: dict, name: str = "tuned") -> dict:
     }
 
 
-def arm_cst_targets(d: dict) -> dict:
-    """The tuning issue's arm-cst targets on an arm-cst tuned.json: at its torque limit the tuned plain
-    super-twisting law loses track in >= 5 % of the held-out realisations, the tuned conditioned law in <= 1 % with
-    its published condition true, and the limit leaves a positive torque margin along the task (the tracking torque
-    plus the disturbance bound inside the limit on every joint); with the IAE ratio of the two tuned laws and the
-    conditioned design's gains under the plain law (what the conditioning alone changes)."""
+def arm_cst_targets(d: dict, plain: str = "plain_st_tuned") -> dict:
+    """The tuning issue's arm-cst targets on an arm-cst (or arm-cist) tuned.json: at its torque limit the tuned
+    plain law (held-out row ``plain``: ``plain_st_tuned``; arm-cist: ``plain_ist_tuned``) loses track in >= 5 % of
+    the held-out realisations, the tuned conditioned law in <= 1 % with its published condition true (``None`` for
+    the conditioned implicit law, whose saturated-case conditions were not recovered), and the limit leaves a
+    positive torque margin along the task (the tracking torque plus the disturbance bound inside the limit on every
+    joint); with the IAE ratio of the two tuned laws and the conditioned design's gains under the plain law (what
+    the conditioning alone changes). The key ``plain_st_lost_ge_5pct`` keeps its name for both."""
     h, c = d["heldout"], d["certificate"]
-    t, p = h["tuned"], h["plain_st_tuned"]
+    t, p = h["tuned"], h[plain]
     same = h.get("tuned_gains_plain_law")
     return {
         "n_heldout": int(h["n"]),
@@ -148,7 +156,7 @@ def arm_cst_targets(d: dict) -> dict:
         "torque_margin_positive": bool(min(c["torque_margin_along_task"]) > 0),
         "plain_st_lost_ge_5pct": bool(p["lost_tracking_rate"] >= 0.05),
         "conditioned_lost_le_1pct": bool(t["lost_tracking_rate"] <= 0.01),
-        "conditioned_condition_holds": bool(c["conditioned_st"]),
+        "conditioned_condition_holds": bool(c["conditioned_st"]) if "conditioned_st" in c else None,
         "plain_over_conditioned_iae_mean": p["iae_mean"] / t["iae_mean"] if t["iae_mean"] > 0 else None,
         "tuned_gains_plain_law_lost": None if same is None else same["lost_tracking_rate"],
         "tuned_gains_plain_law_over_conditioned_iae_mean": None if same is None else same["iae_mean"] / t["iae_mean"],

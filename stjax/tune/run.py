@@ -1,8 +1,16 @@
-"""The arm presets ``arm-st`` and ``arm-cst`` (:func:`stjax.tune.preset`): the problem (per-joint k1, k2 and surface
-slope in the Seeber-Horn region of the random-phase family's per-joint worst-case L, by construction), the designs
-every report holds out (tuned, the paper's gains, the tuner's start, CMA-ES, random search, the Levant-margin x slope
-hand grid; arm-cst also the plain law tuned beside it and the conditioned design's gains under the plain law) and
-the report (tuned.json, figures). The run itself is :func:`stjax.tune.presets.run_preset`."""
+"""The arm presets ``arm-st``, ``arm-cst``, ``arm-ist`` and ``arm-cist`` (:func:`stjax.tune.preset`): the problem
+(per-joint k1, k2 and surface slope in the Seeber-Horn region of the random-phase family's per-joint worst-case L, by
+construction), the designs every report holds out (tuned, the paper's gains, the tuner's start, CMA-ES, random
+search, the Levant-margin x slope hand grid; the conditioned presets also the plain law of the same discretisation
+tuned beside it and the conditioned design's gains under that plain law) and the report (tuned.json, figures). The
+run itself is :func:`stjax.tune.presets.run_preset`.
+
+The laws (``kind``): ``st`` explicit Euler super-twisting (:func:`stjax.arm_super_twisting`), ``cst`` its
+conditioned form (:func:`stjax.arm_conditioned_st`), ``ist`` the proper implicit law of Seeber & Andritsch 2025
+(:func:`stjax.arm_implicit_st`), ``cist`` its conditioned form (:func:`stjax.arm_conditioned_implicit_st`). The
+implicit law's certified parameterisation is the same map: eq. 15's conditions ``k2 > L``, ``k1 > sqrt(k2 + L)`` are
+the Seeber-Horn inequalities, so :func:`stjax.tune.params.arm_st_from_raw` keeps every design inside them (the
+guarantee is then the discrete-time ``|sigma| <= L Ts^2`` after finitely many steps)."""
 
 from __future__ import annotations
 
@@ -13,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..stability import conditioned_st_condition
+from ..stability.implicit import implicit_st_accuracy, seeber_andritsch_2025_implicit
 from ..plants.base import ManipulatorPlant
 from ..plants.arm import anthropomorphic_arm
 from ..plants.manipulator import inverse_dynamics
@@ -25,7 +34,12 @@ from .problem import FunctionParameterisation, Objective, TuningProblem
 from .report import arm_cst_targets, arm_st_targets
 from .verify import certificate, family_fn, hand_grid, paper_design
 
-__all__ = ["arm_problem", "task_torque_margin", "weights_of"]
+__all__ = ["arm_problem", "task_torque_margin", "weights_of", "ARM_PRESET_KINDS", "PLAIN_OF"]
+
+ARM_PRESET_KINDS = ("st", "cst", "ist", "cist")  # stjax tune arm-KIND
+PLAIN_OF = {"cst": "st", "cist": "ist"}  # a conditioned law -> the plain law of the same discretisation
+_LAW_NAMES = {"st": "arm_super_twisting", "cst": "arm_conditioned_st", "ist": "arm_implicit_st",
+              "cist": "arm_conditioned_implicit_st"}
 
 
 def task_torque_margin(arm, task, tau_max, f_max=0.8, horizon=19.0, n_times=1901):
@@ -78,9 +92,14 @@ def _raw0(cfg, L):
 
 def arm_problem(cfg: dict, kind: str = "st") -> TuningProblem:
     """The arm's training problem for the law ``kind`` (``"st"``: :func:`stjax.arm_super_twisting`, ``"cst"``:
-    :func:`stjax.arm_conditioned_st`) at the recipe's limit: per-joint ``k1``, ``k2``, ``surface_slope`` through
-    :func:`stjax.tune.params.arm_st_from_raw` on the family's per-joint worst-case L (certified by construction),
-    starting from the hand-grid point (``init_margin``, ``init_slope``)."""
+    :func:`stjax.arm_conditioned_st`, ``"ist"``: :func:`stjax.arm_implicit_st`, ``"cist"``:
+    :func:`stjax.arm_conditioned_implicit_st`, the implicit laws built for ``Ts = dt``) at the recipe's limit:
+    per-joint ``k1``, ``k2``, ``surface_slope`` through :func:`stjax.tune.params.arm_st_from_raw` on the family's
+    per-joint worst-case L (certified by construction: Seeber-Horn for the explicit laws, eq. 15 of Seeber &
+    Andritsch 2025 for the implicit ones, the same inequalities), starting from the hand-grid point
+    (``init_margin``, ``init_slope``)."""
+    if kind not in ARM_PRESET_KINDS:
+        raise ValueError(f"arm_problem: `kind` must be one of {ARM_PRESET_KINDS}, got {kind!r}.")
     lim = float(cfg["torque_limit"])
     arm, task, plant, fam, margin, need = _family(lim, int(cfg["L_samples"]))
     L = np.asarray(fam["worst"])
@@ -92,9 +111,10 @@ def arm_problem(cfg: dict, kind: str = "st") -> TuningProblem:
         words="k2 = L (1.001 + e^a), k1 = sqrt(k2 + L) (1.001 + e^b), slope = 0.1 + e^c per joint (Seeber-Horn region "
               "of the family's per-joint worst-case L)")
     h = float(cfg["train_horizon_s"])
+    dt = float(cfg["dt"])
 
     def controller(p, smooth_width=None):
-        return _controller(arm, p, kind, plant.tau_max, smooth_width)
+        return _controller(arm, p, kind, plant.tau_max, smooth_width, Ts=dt)
 
     def design_log(raw):
         d = arm_st_from_raw(raw, Lj)
@@ -111,27 +131,52 @@ def arm_problem(cfg: dict, kind: str = "st") -> TuningProblem:
 
 
 def _companions(cfg, prob):
-    return {"st": arm_problem(cfg, "st")} if prob.info["kind"] == "cst" else {}
+    plain = PLAIN_OF.get(prob.info["kind"])
+    return {plain: arm_problem(cfg, plain)} if plain else {}
+
+
+def _plain_key(kind):
+    """The report's key of the plain law tuned beside a conditioned one (arm-cst: ``plain_st_tuned``)."""
+    return f"plain_{PLAIN_OF[kind]}_tuned"
 
 
 def _designs(ctx) -> dict:
     cfg, prob = ctx.cfg, ctx.problem
     main = prob.info["kind"]
-    probs = {"st": ctx.problems.get("st") or arm_problem(cfg, "st"), "cst": ctx.problems.get("cst")}
-    if main == "cst" and probs["cst"] is None:
-        probs["cst"] = prob
-    P = probs[main]
+    P = ctx.problems.get(main) or prob
     d = {"tuned": (P, ctx.trained[main].params, {"kind": main}), "paper": (P, paper_design(), {"kind": main}),
          "initial": (P, P.params(prob.raw0), {"kind": main})}
-    if main == "cst":
-        d["plain_st_tuned"] = (probs["st"], ctx.trained["st"].params, {"kind": "st"})
+    plain = PLAIN_OF.get(main)
+    if plain:
+        Pp = ctx.problems.get(plain) or arm_problem(cfg, plain)
+        d[_plain_key(main)] = (Pp, ctx.trained[plain].params, {"kind": plain})
         # The conditioned design's own gains under the plain law: what the conditioning alone changes (windup).
-        d["tuned_gains_plain_law"] = (probs["st"], ctx.trained["cst"].params, {"kind": "st"})
+        d["tuned_gains_plain_law"] = (Pp, ctx.trained[main].params, {"kind": plain})
     for name, (raw, _, _) in ctx.baselines.items():
         d[name] = (P, P.params(raw), {"kind": main})
     for m, s, hd in (hand_grid(prob.info["L"], cfg["hand_margins"], cfg["hand_slopes"]) if cfg["hand_grid"] else []):
         d[f"hand_m{m:g}_s{s:g}"] = (P, hd, {"kind": main})
     return d
+
+
+def _certificate(design, L, kind, margin, T):
+    """The held-out row's certificate of a design under law ``kind``: Seeber-Horn per joint for the family's L
+    (:func:`stjax.tune.verify.certificate`); the conditioned explicit law also its (reconstructed) condition for the
+    task's torque margin; the implicit laws eq. 15 of Seeber & Andritsch 2025 (the same inequalities, a
+    discrete-time guarantee: ``|sigma| <= L T^2`` after finitely many steps, ``T`` the sampling period) and, for the
+    conditioned implicit law, that its saturated-case conditions (eq. 19) were not recovered."""
+    c = certificate(design, L)
+    k1, k2 = (np.broadcast_to(np.asarray(design[k], np.float64), np.shape(L)) for k in ("k1", "k2"))
+    if kind == "cst":
+        c["conditioned_st"] = bool(np.all(np.asarray(conditioned_st_condition(k1, k2, L, margin))))
+    if kind in ("ist", "cist"):
+        c["seeber_andritsch_2025_implicit"] = bool(np.all(np.asarray(seeber_andritsch_2025_implicit(k1, k2, L))))
+        c["implicit_accuracy_L_T2"] = np.asarray(implicit_st_accuracy(np.asarray(L), T)).tolist()
+        c["T"] = T
+    if kind == "cist":
+        c["saturated_conditions"] = ("not recovered (Seeber & Andritsch 2025, eq. 19): eq. 15 plus a disturbance "
+                                     "strictly inside the limit is assumed, not checked")
+    return c
 
 
 def _heldout(cfg):
@@ -146,15 +191,11 @@ def _report(ctx) -> dict:
     designs = {k: v[1] for k, v in ctx.designs.items()}
     grid = hand_grid(L, cfg["hand_margins"], cfg["hand_slopes"]) if cfg["hand_grid"] else []
     baselines, budget, budget_b = ctx.baselines, ctx.budget, ctx.budget_b
+    T = float(cfg["dt"])
     for name in held:
-        held[name]["certificate"] = certificate(designs[name], L)
-        if main_kind == "cst" and held[name]["kind"] == "cst":
-            d = designs[name]
-            held[name]["certificate"]["conditioned_st"] = bool(np.all(np.asarray(conditioned_st_condition(
-                np.asarray(d["k1"]), np.asarray(d["k2"]), L, margin))))
-    cert = certificate(designs["tuned"], L)
-    if main_kind == "cst":
-        cert["conditioned_st"] = held["tuned"]["certificate"]["conditioned_st"]
+        held[name]["certificate"] = _certificate(designs[name], L, held[name]["kind"], margin, T)
+    cert = _certificate(designs["tuned"], L, main_kind, margin, T)
+    if main_kind in PLAIN_OF:
         cert["torque_margin_along_task"] = margin.tolist()
     cert["L_source"] = ("exact worst case over the random-phase family (phase, amplitude) along the task's "
                         "reference, per joint")
@@ -198,10 +239,11 @@ def _report(ctx) -> dict:
         "device": str(jax.devices()[0]),
         "x64": bool(jax.config.jax_enable_x64),
     }
-    if main_kind == "cst":
-        result["heldout"]["plain_st_tuned"] = _short(held["plain_st_tuned"])
+    if main_kind in PLAIN_OF:
+        result["heldout"][_plain_key(main_kind)] = _short(held[_plain_key(main_kind)])
         result["heldout"]["tuned_gains_plain_law"] = _short(held["tuned_gains_plain_law"])
-        result["cst_targets"] = arm_cst_targets(result)
+        result["cst_targets"] = arm_cst_targets(result, plain=_plain_key(main_kind))
+    result["law"] = _LAW_NAMES[main_kind]
     if grid:
         result["targets"] = {name: arm_st_targets(result, name) for name in held if not name.startswith("hand")}
     return result
@@ -217,6 +259,6 @@ def _plot(ctx, result):
                 ctx.iae)
 
 
-for _kind in ("st", "cst"):
+for _kind in ARM_PRESET_KINDS:
     register_preset(Preset(name=f"arm-{_kind}", build=lambda cfg, k=_kind: arm_problem(cfg, k), designs=_designs,
                            report=_report, heldout=_heldout, main_label=_kind, companions=_companions, plot=_plot))
