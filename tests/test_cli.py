@@ -1,7 +1,6 @@
 """The README's main job and the CLI wiring, at a small scale (the README examples are kept honest here)."""
 
 import json
-import os
 import re
 import tomllib
 from pathlib import Path
@@ -36,11 +35,11 @@ transient_s = 0.2
 """
 
 
-def test_demo_main_job_runs_end_to_end(tmp_path, capfd, monkeypatch):
+@pytest.mark.slow  # the demo's four stages in two spawned processes: `pytest -m slow`
+def test_demo_main_job_runs_end_to_end(tmp_path, capfd):
     """The default path: the stages in two spawned worker processes (capfd: their stderr is this process's fd 2).
-    The workers compile with XLA's backend optimisation level 0: at this scale compiling is what costs
-    (tests/test_notebooks.py says what it saves)."""
-    monkeypatch.setenv("XLA_FLAGS", f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip())
+    The workers compile with XLA's backend optimisation level 0, as the whole suite (tests/conftest.py): at this
+    scale compiling is what costs."""
     cfg = tmp_path / "cfg.toml"
     cfg.write_text(SMALL)
     out = tmp_path / "demo"

@@ -21,6 +21,7 @@ def arm_setup():
     return xc.arm_setup()
 
 
+@pytest.mark.slow  # two MJX closed loops, each compiled beside its analytical twin: `pytest -m slow`
 @pytest.mark.parametrize("case", ["arm_st", "exo_istsmc_case4"])
 def test_backends_agree_in_closed_loop(case, arm_setup):
     setup, horizon = (arm_setup, ARM_H) if case.startswith("arm") else (xc.exo_setup(), EXO_H)

@@ -56,6 +56,12 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _opt_flags() -> str:
+    """This session's XLA flags without the forced device count (each process has its one CPU device): the same
+    backend optimisation level as the in-process comparison, so the programs are compiled alike."""
+    return " ".join(f for f in os.environ.get("XLA_FLAGS", "").split() if "device_count" not in f)
+
+
 def _run_two_processes(tmp_path):
     script = tmp_path / "worker.py"
     script.write_text(WORKER)
@@ -64,7 +70,7 @@ def _run_two_processes(tmp_path):
     procs = []
     for pid in range(2):
         env = dict(os.environ, JAX_COORDINATOR_ADDRESS=f"127.0.0.1:{port}", JAX_NUM_PROCESSES="2",
-                   JAX_PROCESS_ID=str(pid), JAX_PLATFORMS="cpu", XLA_FLAGS="",
+                   JAX_PROCESS_ID=str(pid), JAX_PLATFORMS="cpu", XLA_FLAGS=_opt_flags(),
                    PYTHONPATH=os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]))
         procs.append(subprocess.Popen([sys.executable, str(script), str(tmp_path / f"p{pid}.npz")], env=env,
                                       cwd=root, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
@@ -89,6 +95,7 @@ def _monte_carlo_here(devices):
     return dict(status=res.status, fail_time=res.fail_time, **res.metrics)
 
 
+@pytest.mark.slow  # two JAX processes of their own: `pytest -m slow`
 @pytest.mark.skipif(len(jax.devices()) < 2, reason="needs 2 forced CPU devices (tests/conftest.py sets 4)")
 def test_two_processes_give_every_process_all_results_bit_identical_to_two_devices(tmp_path):
     p0, p1 = _run_two_processes(tmp_path)

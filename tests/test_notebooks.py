@@ -85,6 +85,7 @@ def executed(tmp_path_factory):
     return done
 
 
+@pytest.mark.slow  # four Jupyter kernels, each compiling its notebook's programs: `pytest -m slow`
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
 def test_notebook_executes(path, executed):
     nb = executed[path.name]

@@ -309,11 +309,10 @@ def stage_exo(cfg, out, say, progress="lines") -> StageResult:
 
 
 def stage_tuning(cfg, out, say, progress="lines") -> StageResult:
-    """A short ``stjax tune arm-st`` run, its certificate and the paper's vs the tuned gains on held-out draws.
-    (The tuner runs without its bar; its own lines arrive through ``say``, which ``--progress none`` silences.)"""
+    """A short ``stjax tune arm-st`` run, its certificate and the paper's vs the tuned gains on held-out draws."""
     from .demo_tuning import stage_tuning as run
 
-    return run(cfg, out, say)
+    return run(cfg, out, say, progress)
 
 
 # name -> (stage function, whether the config enables it).

@@ -1,7 +1,7 @@
 """The gain-tuning stage of ``stjax demo``: a short ``stjax tune arm-st`` run and its before/after comparison.
 
-The stage calls the tuner exactly as ``stjax tune arm-st --out DIR/tuning --config F --no-progress --no-resume``
-does (its public entry points ``stjax.tune.cli.load_config`` / ``cli_main``), with the small configuration of the
+The stage calls the tuner exactly as ``stjax tune arm-st --out DIR/tuning --config F --no-resume`` does (with the
+demo's ``--progress`` mode) (its public entry points ``stjax.tune.cli.load_config`` / ``cli_main``), with the small configuration of the
 demo's ``[tuning]`` table written to ``DIR/tuning/tune_config.toml``, and reads back ``DIR/tuning/tuned.json``. The
 tuner certifies every design by construction (Seeber-Horn on the per-joint worst-case L of the random-phase family
 along the task) and re-simulates the tuned gains, the arm paper's gains (63, 1980, 2.9) and its starting point with
@@ -64,7 +64,9 @@ def tuner_toml(t: dict) -> str:
         "\n".join(lines) + "\n"
 
 
-def stage_tuning(cfg, out, say):
+def stage_tuning(cfg, out, say, progress="lines"):
+    """The tuning stage; the tuner's iterations show ``progress`` (stjax._progress: bar, ~10 % lines or none) on
+    stderr, its printed lines arrive through ``say``."""
     from ..tune.cli import add_arguments, cli_main, load_config
     from .demo_stages import StageResult, Table, _r
 
@@ -76,7 +78,9 @@ def stage_tuning(cfg, out, say):
     load_config("arm-st", str(conf))  # the tuner's own check of the keys (a ValueError is one line in the CLI)
     p = argparse.ArgumentParser(prog="stjax tune")
     add_arguments(p)
-    args = p.parse_args(["arm-st", "--out", str(d), "--config", str(conf), "--no-progress", "--no-resume"])
+    args = p.parse_args(["arm-st", "--out", str(d), "--config", str(conf), "--no-resume"]
+                        + (["--no-progress"] if progress == "none" else []))
+    args.progress = progress if progress != "none" else None  # read by stjax.tune.cli.cli_main
     rollout_s = t["train_horizon_s"]
     per_it = (2 * t["n_pairs"] + 1) * t["train_batch"]
     say(f"tuning: arm-st, {t['iterations']} iterations x {per_it} rollouts of {rollout_s:g} s, then "
