@@ -163,3 +163,15 @@ def _sincos(t, mode):
         return cn, sn
     return jnp.cos(t), jnp.sin(t)
 
+
+
+# The fields of a stjax.CosineStateDisturbance, in the order cosine_disturbance takes them.
+COSINE_FIELDS = ("amplitude", "omega", "q_gain", "qd_gain", "phase")
+
+
+def cosine_disturbance(p, t, q, qd, sincos):
+    """:class:`stjax.CosineStateDisturbance`'s ``F_i = -amplitude_i cos(omega_i t + q_gain_i q_i + qd_gain_i qd_i +
+    phase_i)`` per joint over scalar lists (the class's own expression, in the same order, with the engine's cosine):
+    ``p`` maps each of :data:`COSINE_FIELDS` to a sequence of per-joint values. Both batch engines call this."""
+    return [-p["amplitude"][i] * _sincos(p["omega"][i] * t + p["q_gain"][i] * q[i] + p["qd_gain"][i] * qd[i]
+                                         + p["phase"][i], sincos)[0] for i in range(len(q))]

@@ -40,7 +40,7 @@ from ..tasks import time_derivatives
 from ._fold import _cast, _fold_arm, _per_joint, _to_minor, fold_spec
 from ._options import Exponent, FastOptions, Problem, exponent_form
 from ._rigid_body import _cholesky_solve, _dot, _forward_dynamics, _kinematics, _mass_matrix, _materialize, _rnea
-from ._scalar import _sincos, _sub, _vsub
+from ._scalar import COSINE_FIELDS, _sub, _vsub, cosine_disturbance
 
 __all__ = ["supported", "run", "arm_st_supported", "chunk_options"]
 
@@ -172,15 +172,12 @@ def _disturbance_fn(disturbance, dist, dax, n, options):
     if isinstance(disturbance, NoDisturbance):
         return lambda t, q, qd: [0.0] * n
     if options.special_disturbance and type(disturbance) is CosineStateDisturbance:
+        # The class's own expression, per joint over batch-minor arrays (no stack / vmap), same order. The
+        # parameters are sliced per joint inside the loop body, as measured (sliced once outside it, XLA:CPU fused
+        # the step differently and the results moved by 2e-14: benchmarks/ab_bits.py).
         def F(t, q, qd):
-            # The class's own expression, per joint over batch-minor arrays (no stack / vmap), same order.
-            out = []
-            for i in range(n):
-                amp, om, qg, qdg, ph = (jnp.asarray(f)[i] for f in (dist.amplitude, dist.omega, dist.q_gain,
-                                                                     dist.qd_gain, dist.phase))
-                arg = om * t + qg * q[i] + qdg * qd[i] + ph
-                out.append(-amp * _sincos(arg, options.sincos)[0])
-            return out
+            p = {k: [jnp.asarray(getattr(dist, k))[i] for i in range(n)] for k in COSINE_FIELDS}
+            return cosine_disturbance(p, t, q, qd, options.sincos)
         return F
     if dax == 0:
         def F(t, q, qd):

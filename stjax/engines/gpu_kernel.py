@@ -47,13 +47,13 @@ from . import cpu_fast
 from ._fold import ARM_FIELDS, _arm_view, concretely_equal, same_arm
 from ._options import Exponent, KernelOptions, Problem
 from ._rigid_body import _cholesky_solve, _forward_dynamics, _kinematics, _mass_matrix, _rnea
-from ._scalar import _sincos, _sub
+from ._scalar import COSINE_FIELDS, _sub, cosine_disturbance
 
 __all__ = ["supported", "run"]
 
 NAME = "pallas"
 OPTIONS = KernelOptions
-_DIST_FIELDS = ("amplitude", "omega", "q_gain", "qd_gain", "phase")
+_DIST_FIELDS = COSINE_FIELDS
 
 
 def supported(problem: Problem) -> tuple[bool, str]:
@@ -254,9 +254,7 @@ def _pallas_core(problem: Problem, opts: KernelOptions, same_kin: bool):
         def F(t, q, qd):
             if no_dist:
                 return [0.0] * n
-            return [-Fp["amplitude"][i] * _sincos(Fp["omega"][i] * t + Fp["q_gain"][i] * q[i]
-                                                      + Fp["qd_gain"][i] * qd[i] + Fp["phase"][i], sincos)[0]
-                    for i in range(n)]
+            return cosine_disturbance(Fp, t, q, qd, sincos)
 
         def plant_f(xl, t, tau):
             q, qd = xl[:n], xl[n:]
