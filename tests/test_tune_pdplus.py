@@ -79,5 +79,5 @@ def test_tune_arm_pdplus_cli(tmp_path):
     del a["gains"]
     with pytest.raises(ValueError, match="missing key 'gains'"):
         check_pdplus_tuned_json(a)
-    with pytest.raises(ValueError, match="not implemented for PD\\+"):
+    with pytest.raises(ValueError, match='estimator = "pathwise": must be one of "zo"'):  # the recipe's rule
         _run(tmp_path, "p", 'estimator = "pathwise"\n')

@@ -267,5 +267,6 @@ def run_preset(name: str, cfg: dict, out: Path, *, resume=True, progress=True) -
         timings.entry("plots")["run_s"] += time.perf_counter() - t1
     result["timings"] = timings.as_dict()
     result["scale"] = cfg["scale_resolved"]
+    result["devices"] = [str(d) for d in jax.local_devices()]
     return result
 
