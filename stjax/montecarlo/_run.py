@@ -79,7 +79,7 @@ def monte_carlo(
         devices: devices to shard each chunk over (default: all, ``jax.devices()``); ``[jax.devices()[0]]`` for
             one.
         backend: ``"auto"``, ``"fast"``, ``"pallas"`` or ``"generic"`` (see :func:`simulate_batch`); ``"auto"``
-            uses the whole-loop kernel (:mod:`stjax.pallas_arm`) on a GPU where it applies.
+            uses the whole-loop kernel (:mod:`stjax.engines.gpu_kernel`) on a GPU where it applies.
         compiler_options: XLA options for compiling the chunk function. Default (``None``): on a CPU with
             AVX-512, ``{"xla_cpu_prefer_vector_width": 512}`` (512-bit vector code for the fused loops; measured
             1.15-1.5x on the fast path, docs/performance.md), else none; ``{}`` for none. Nothing depends on them;
