@@ -165,7 +165,9 @@ def add_arguments(p):
                    help="write the target's default configuration, every key commented, and exit")
     p.add_argument("--config", default=None, help="TOML file overriding the embedded defaults")
     p.add_argument("--no-resume", action="store_true", help="ignore a checkpoint in --out")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-progress", action="store_true", help="no progress output (the same as --progress none)")
+    p.add_argument("--progress", choices=("bar", "lines", "none"), default=None,
+                   help="progress bars (default on a terminal), plain lines (default otherwise: ~every 10 %%) or none")
     p.add_argument("--compile-cache", default=None, metavar="DIR|off",
                    help="JAX's persistent compilation cache (default: $STJAX_COMPILE_CACHE or ~/.cache/stjax/xla)")
 
@@ -239,7 +241,7 @@ def cli_main(args) -> int:
     cache = compile_cache(getattr(args, "compile_cache", "off"))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    progress = getattr(args, "progress", None) or (False if args.no_progress else True)
+    progress = "none" if args.no_progress else (getattr(args, "progress", None) or True)
     t0 = time.perf_counter()
     result = run_preset(args.target, cfg, out, resume=not args.no_resume, progress=progress)
     result["wall_time_s"] = time.perf_counter() - t0
