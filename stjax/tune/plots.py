@@ -57,7 +57,7 @@ def plot_report(result, out, plant, task, designs, kind_of, hkey, iae_arrays):
     fig, ax = plt.subplots(figsize=(6, 4.5))
     for name, m in h.items():
         style = {"tuned": ("r*", 12), "paper": ("ks", 7), "cma_es": ("b^", 8), "random_search": ("gv", 8),
-                 "plain_st_tuned": ("m*", 10), "initial": ("co", 6)}.get(name, ("x", 5))
+                 "plain_st_tuned": ("m*", 10), "plain_ist_tuned": ("m*", 10), "initial": ("co", 6)}.get(name, ("x", 5))
         ax.plot(m["chattering_index"], m["iae_mean"], style[0], ms=style[1],
                 label=None if name.startswith("hand") else name)
         if name.startswith("hand"):
