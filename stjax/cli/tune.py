@@ -1,8 +1,10 @@
-"""``stjax tune arm-st | arm-cst | exo-istsmc | arm-pdplus --out DIR [--config F.toml]``: automatic gain tuning.
+"""``stjax tune arm-st | arm-cst | arm-ist | arm-cist | exo-istsmc | arm-pdplus --out DIR [--config F.toml]``: automatic
+gain tuning (each target is a preset of the library, ``stjax.tune.preset(NAME)``; ``--print-config`` shows its recipe).
 
 arm-st: per-joint (k1, k2, surface slope) of the arm's super-twisting controller on the random-phase disturbance
 family at the actuator limit, inside the Seeber-Horn region of the family's per-joint worst-case L; arm-cst: the
-conditioned super-twisting law at a tighter limit, with the plain law tuned beside it; exo-istsmc: the
+conditioned super-twisting law at a tighter limit, with the plain law tuned beside it; arm-ist / arm-cist: the same
+for the proper implicit super-twisting law and its conditioned form (Seeber & Andritsch 2025); exo-istsmc: the
 exoskeleton's ISTSMC (surface poles, k1, k2, lam) on the paper's case 4 with its case-2 fault randomised. Writes
 DIR/tuned.json and figures; a checkpoint after every iteration lets a rerun with the same DIR resume
 (``--no-resume`` starts over); arm-pdplus: the arm paper's PD+ per-joint (wn, zeta), kp = wn^2, kv = 2 zeta wn, on the
@@ -13,7 +15,8 @@ from __future__ import annotations
 
 from ._common import CliError, check_output_folder
 
-HELP = "tune super-twisting gains: DIR/tuned.json (arm-st, arm-cst: random-phase family; exo-istsmc: case 4 + fault; arm-pdplus: PD+ (wn, zeta))"
+HELP = ("tune gains: DIR/tuned.json (arm-st, arm-cst, arm-ist, arm-cist: random-phase family; exo-istsmc: case 4 + "
+        "fault; arm-pdplus: PD+ (wn, zeta))")
 
 
 def add_arguments(p):
