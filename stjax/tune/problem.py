@@ -5,15 +5,19 @@
     import stjax, stjax.tune as st
 
     arm = stjax.anthropomorphic_arm()
+    L = jnp.asarray(stjax.family_rate_bound(arm, stjax.arm_paper_task(arm))["worst"])  # per joint
     prob = st.TuningProblem(
-        stjax.ManipulatorPlant(arm, tau_max=2.5), stjax.arm_paper_task(arm),
+        stjax.ManipulatorPlant(arm, tau_max=jnp.full(4, 2.5)), stjax.arm_paper_task(arm),
         family=lambda k: stjax.random_phase_disturbance(k, 4),
         controller=lambda p: stjax.arm_super_twisting(arm, k1=p["k1"], k2=p["k2"], slope=p["slope"]),
         params0={"k1": jnp.full(4, 63.0), "k2": jnp.full(4, 1980.0), "slope": jnp.full(4, 2.9)},
         horizon=2.0, dt=1e-3, bounds={"slope": (0.5, 100.0)},
-        constraint=lambda p: p["k2"].min() - p["k1"].min() ** 2)      # feasible where every entry <= 0
+        constraint=lambda p: jnp.concatenate([L - p["k2"], jnp.sqrt(p["k2"] + L) - p["k1"]]))  # Seeber-Horn: <= 0
     res = st.tune(prob, method="zo-adam", iterations=30, batch=16, key=jax.random.PRNGKey(0))
     st.evaluate(prob, res.params, n=256, key=jax.random.PRNGKey(1), horizon=19.0)
+
+(The paper's gains start outside the constraint on joints 3 and 4, where k2 < L: the penalty below pushes the search
+into the region; the preset ``st.preset("arm-st")`` parameterises the region instead, so it never leaves it.)
 
 How the parameters are searched (the *parameterisation*, :class:`BoxParameterisation` unless a problem brings its
 own, as the presets do with their certified regions): every parameter entry gets one unconstrained raw coordinate,
