@@ -6,8 +6,11 @@ notebook kernels, the demo's workers). Unlike pytest's ``--durations`` (wall tim
 share the machine; ``results/demo_timing/sum_durations.py --cpu FILE`` sums it per file.
 """
 
+import atexit
 import os
 import resource
+import shutil
+import tempfile
 import time
 
 # Four forced CPU devices (sharding tests), and XLA's backend optimisation level 0 for every program the suite
@@ -21,6 +24,13 @@ _flags = os.environ.get("XLA_FLAGS", "--xla_force_host_platform_device_count=4")
 if os.environ.get("STJAX_TEST_XLA_OPT") != "default" and "xla_backend_optimization_level" not in _flags:
     _flags = f"{_flags} {FAST_COMPILE}"
 os.environ["XLA_FLAGS"] = _flags.strip()
+
+# `stjax tune` keeps JAX's persistent compilation cache in ~/.cache/stjax/xla unless STJAX_COMPILE_CACHE names
+# another folder: the suite's processes share one of their own, fresh for every run (made by the controlling process,
+# inherited by the xdist workers and their subprocesses), so a run's time does not depend on earlier runs.
+if "STJAX_COMPILE_CACHE" not in os.environ and "PYTEST_XDIST_WORKER" not in os.environ:
+    os.environ["STJAX_COMPILE_CACHE"] = tempfile.mkdtemp(prefix="stjax-test-xla-")
+    atexit.register(shutil.rmtree, os.environ["STJAX_COMPILE_CACHE"], True)
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
