@@ -11,6 +11,8 @@ import pytest
 
 import stjax
 
+pytestmark = pytest.mark.slow  # two interpreted tangent kernels (~95 s of CPU): `pytest -m slow`
+
 
 @pytest.fixture(scope="module")
 def mean_iae(loop):

@@ -100,6 +100,8 @@ def test_the_four_notebooks_exist_and_use_only_the_public_api():
     assert {p.name for p in NOTEBOOKS} >= EXPECTED
     for p in NOTEBOOKS:
         src = "\n".join(c.source for c in nbformat.read(p, as_version=4).cells if c.cell_type == "code")
-        # stjax's public names only: `stjax.NAME` of the package and the command line's entry point
-        private = re.findall(r"(?:from|import)\s+stjax\.(?!cli\b)[\w.]+", src) + re.findall(r"stjax\._\w+", src)
+        # stjax's public names only: `stjax.NAME` of the package, the tuning library `stjax.tune` (not its modules)
+        # and the command line's entry point
+        private = (re.findall(r"(?:from|import)\s+stjax\.(?!cli\b|tune\b(?!\.))[\w.]+", src)
+                   + re.findall(r"stjax\._\w+", src))
         assert not private, (p.name, private)

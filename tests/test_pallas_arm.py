@@ -89,6 +89,7 @@ def test_support_and_backend_choice(loop):
                              backend="pallas", interpret=True, block=6, horizon=0.002, dt=1e-3)
 
 
+@pytest.mark.slow  # the interpreted kernel inside monte_carlo (~60 s of CPU): `pytest -m slow`
 def test_monte_carlo_through_the_kernel(loop):
     """monte_carlo with backend='pallas' (interpreted) gives the fast path's per-realisation metrics (Euler)."""
     plant, ctrl, task = loop

@@ -97,6 +97,7 @@ def test_unknown_target_and_keys(tmp_path, capsys):
 SIGINT_TINY = TINY.replace("iterations = 2", "iterations = 4").replace("plots = false", "plots = false\nbaselines = false")
 
 
+@pytest.mark.slow  # three `stjax tune` processes (~100 s of CPU): `pytest -m slow`
 def test_sigint_after_the_first_checkpoint_then_rerun_gives_the_uninterrupted_result(tmp_path):
     """`stjax tune arm-st` (tiny recipe) as a process: SIGINT once its first checkpoint is on disk (exit 130,
     "interrupted"), the same command again, and tuned.json equals an uninterrupted run's to the last bit (wall times

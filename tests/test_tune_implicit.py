@@ -55,6 +55,7 @@ def test_tune_arm_ist_schema(tmp_path):
         stjax.check_tuned_json(bad, "arm-ist")
 
 
+@pytest.mark.slow  # two tunings and the held-out designs of arm-cist: `pytest -m slow`
 def test_tune_arm_cist_schema(tmp_path):
     """arm-cist: the conditioned implicit law tuned and held out at arm-cst's limit, the plain implicit law tuned
     beside it (its row plain_ist_tuned), the conditioned design's gains under the plain implicit law; no published

@@ -64,6 +64,7 @@ def _run(tmp_path, name, extra=""):
     return json.loads((out / "tuned.json").read_text())
 
 
+@pytest.mark.slow  # three CLI runs of the continuous-time PD+ loop (~110 s of CPU): `pytest -m slow`
 def test_tune_arm_pdplus_cli(tmp_path):
     a = _run(tmp_path, "a")
     check_pdplus_tuned_json(a)
