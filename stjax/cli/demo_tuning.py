@@ -106,7 +106,9 @@ def stage_tuning(cfg, out, say, progress="lines"):
     certs = h.get("certificates", {})
     L = np.asarray(cert["L"], dtype=float)
     g = r["gains"]
-    paper = {"k1": 63.0, "k2": 1980.0, "surface_slope": 2.9}
+    from ..papers import ARM_ST_K1, ARM_ST_K2, ARM_ST_SLOPE
+
+    paper = {"k1": ARM_ST_K1, "k2": ARM_ST_K2, "surface_slope": ARM_ST_SLOPE}
     grows = [["k1", "paper"] + [paper["k1"]] * 4, ["k1", "tuned"] + _r(g["k1"]),
              ["k2", "paper"] + [paper["k2"]] * 4, ["k2", "tuned"] + _r(g["k2"]),
              ["surface slope [1/s]", "paper"] + [paper["surface_slope"]] * 4,

@@ -31,6 +31,7 @@ from .._math import st_powers, super_twisting
 from .._types import JointGain
 from .base import ControlOutput, Controller, SlidingModeController, SlidingSurface
 from .reaching import SuperTwisting
+from ..papers import ARM_PD_KP, ARM_PD_KV, ARM_ST_K1, ARM_ST_K2, ARM_ST_SLOPE
 
 __all__ = ["ArmSlidingSurface", "PDPlus", "arm_super_twisting", "arm_pd_plus", "rk4_stability_check", "arm_sigma",
            "arm_acceleration", "ArmLaw", "ArmReach", "arm_law", "st_reach", "st_command", "vector_sample"]
@@ -220,7 +221,7 @@ class ArmSlidingSurface(SlidingSurface):
         return _st_law(self, reaching_law)
 
 
-def arm_super_twisting(nominal: SerialManipulator, *, k1=63.0, k2=1980.0, slope=2.9, smooth_width=None):
+def arm_super_twisting(nominal: SerialManipulator, *, k1=ARM_ST_K1, k2=ARM_ST_K2, slope=ARM_ST_SLOPE, smooth_width=None):
     """The arm paper's super-twisting controller (gains: L = 1800, k1 = 1.5 sqrt(L) ≈ 63, k2 = 1.1 L = 1980)."""
     return SlidingModeController(
         ArmSlidingSurface(nominal, slope), SuperTwisting(k1=k1, k2=k2, lam=-0.5, smooth_width=smooth_width)
@@ -238,8 +239,8 @@ class PDPlus(Controller):
     """
 
     nominal: SerialManipulator
-    kp: JointGain = eqx.field(converter=_as_array, default_factory=lambda: np.array([27.04, 23.04, 16.0, 12.25]))
-    kv: JointGain = eqx.field(converter=_as_array, default_factory=lambda: np.array([7.28, 6.72, 5.6, 4.9]))
+    kp: JointGain = eqx.field(converter=_as_array, default_factory=lambda: np.array(ARM_PD_KP))
+    kv: JointGain = eqx.field(converter=_as_array, default_factory=lambda: np.array(ARM_PD_KV))
 
     def __check_init__(self):
         for name in ("kp", "kv"):

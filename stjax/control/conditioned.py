@@ -37,6 +37,7 @@ from .._math import sign, smooth_sign
 from ..plants.manipulator import inverse_dynamics, mass_matrix
 from .arm import ArmLaw, ArmReach, ArmSlidingSurface, arm_acceleration, st_reach, vector_sample
 from .base import ControlOutput, Controller
+from ..papers import ARM_ST_K1, ARM_ST_K2, ARM_ST_SLOPE, ARM_TORQUE_LIMIT
 
 __all__ = ["ConditionedArmST", "arm_conditioned_st", "conditioned_st_condition", "admissible_u_range",
            "conditioned_rate", "cst_command", "realised_control"]
@@ -139,6 +140,7 @@ class ConditionedArmST(Controller):
         return vector_sample(self.arm_law(), cstate, y, refs)
 
 
-def arm_conditioned_st(nominal, *, k1=63.0, k2=1980.0, slope=2.9, tau_max=2.5, smooth_width=None):
+def arm_conditioned_st(nominal, *, k1=ARM_ST_K1, k2=ARM_ST_K2, slope=ARM_ST_SLOPE, tau_max=ARM_TORQUE_LIMIT,
+                       smooth_width=None):
     """The conditioned super-twisting controller for the arm (defaults: the arm paper's gains, 2.5 N m)."""
     return ConditionedArmST(ArmSlidingSurface(nominal, slope), k1, k2, tau_max, smooth_width)

@@ -29,6 +29,7 @@ from ..plants.exoskeleton import ExoskeletonParams, exo_a_b, exo_flat_derivative
 from .._checks import concrete, hurwitz_check
 from .base import SlidingModeController, SlidingSurface
 from .reaching import SuperTwisting
+from ..papers import EXO_C_USED, EXO_K1, EXO_K2, EXO_LAM_ISTSMC
 
 __all__ = [
     "FourthOrderSurface",
@@ -129,10 +130,10 @@ class FourthOrderSurface(SlidingSurface):
 
 def exo_super_twisting(
     nominal_params: ExoskeletonParams | None = None,
-    c=(125.0, 75.0, 15.0),
-    k1=40.0,
-    k2=200.0,
-    lam=-0.3,
+    c=EXO_C_USED,
+    k1=EXO_K1,
+    k2=EXO_K2,
+    lam=EXO_LAM_ISTSMC,
     smooth_width=0.0,
 ) -> SlidingModeController:
     """The exoskeleton paper's controller: :class:`FourthOrderSurface` + generalised super-twisting.

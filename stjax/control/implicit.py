@@ -53,6 +53,7 @@ from .arm import ArmLaw, ArmReach, ArmSlidingSurface, arm_acceleration, arm_sigm
 from .base import ControlOutput, Controller, ReachingLaw, SlidingModeController
 from .conditioned import realised_control
 from .exo_surface import FourthOrderSurface
+from ..papers import ARM_DT, ARM_ST_K1, ARM_ST_K2, ARM_ST_SLOPE, ARM_TORQUE_LIMIT, EXO_C_USED, EXO_K1, EXO_K2, EXO_TS
 
 __all__ = ["implicit_st_step", "ImplicitSuperTwisting", "ImplicitSTController", "ConditionedImplicitArmST",
            "arm_implicit_st", "arm_conditioned_implicit_st", "exo_implicit_st", "ist_reach", "cist_command"]
@@ -242,20 +243,22 @@ class ConditionedImplicitArmST(Controller):
         _check_period("ConditionedImplicitArmST", self.Ts, Ts)
 
 
-def arm_implicit_st(nominal: SerialManipulator, *, k1=63.0, k2=1980.0, slope=2.9, Ts=1e-3) -> ImplicitSTController:
+def arm_implicit_st(nominal: SerialManipulator, *, k1=ARM_ST_K1, k2=ARM_ST_K2, slope=ARM_ST_SLOPE,
+                    Ts=ARM_DT) -> ImplicitSTController:
     """The arm's super-twisting controller (surface and equivalent control of :func:`stjax.arm_super_twisting`) with
     the proper implicit law sampled at ``Ts`` (defaults: the arm paper's gains and 1 ms)."""
     return ImplicitSTController(ArmSlidingSurface(nominal, slope), ImplicitSuperTwisting(k1=k1, k2=k2, Ts=Ts))
 
 
-def arm_conditioned_implicit_st(nominal: SerialManipulator, *, k1=63.0, k2=1980.0, slope=2.9, tau_max=2.5,
+def arm_conditioned_implicit_st(nominal: SerialManipulator, *, k1=ARM_ST_K1, k2=ARM_ST_K2, slope=ARM_ST_SLOPE,
+                                tau_max=ARM_TORQUE_LIMIT,
                                 Ts=1e-3) -> ConditionedImplicitArmST:
     """The arm's conditioned implicit super-twisting controller (:class:`ConditionedImplicitArmST`; defaults: the
     arm paper's gains, 2.5 N m, 1 ms)."""
     return ConditionedImplicitArmST(ArmSlidingSurface(nominal, slope), k1, k2, tau_max, Ts)
 
 
-def exo_implicit_st(nominal_params=None, c=(125.0, 75.0, 15.0), k1=40.0, k2=200.0, Ts=0.01) -> ImplicitSTController:
+def exo_implicit_st(nominal_params=None, c=EXO_C_USED, k1=EXO_K1, k2=EXO_K2, Ts=EXO_TS) -> ImplicitSTController:
     """The exoskeleton paper's STSMC (``lam = -1/2``, Zhang, Zhang & Sun 2023, eq. 8) in the proper implicit form:
     the fourth-order surface of :func:`stjax.exo_super_twisting` with :class:`ImplicitSuperTwisting` sampled at
     ``Ts`` (default 10 ms, the paper's controller period). ISTSMC exponents have no implicit form here."""

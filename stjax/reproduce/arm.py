@@ -23,6 +23,7 @@ from ..plotting import plot_joint_series, plot_series
 from ..render import render_arm_gif
 from .arm_report import fmt as _fmt
 from .arm_report import write_report
+from ..papers import ARM_PD_KP, ARM_PD_KV, ARM_ST_K1, ARM_ST_K2, ARM_ST_L, ARM_ST_SLOPE
 
 DT = 1e-3
 HORIZON = 19.0
@@ -113,7 +114,7 @@ def reproduce_arm(out, *, horizon: float = HORIZON, log=_quiet, label=None) -> d
         "status": STATUS_NAMES[int(sol.status)],
         "max_abs_error": np.asarray(sol.metrics["max_abs_error"]).tolist(),
         "saturation_fraction": np.asarray(sol.metrics["saturation_fraction"]).tolist()}
-    paper_sign = SlidingModeController(ArmSlidingSurface(arm, 2.9), PaperSignSuperTwisting(63.0, 1980.0))
+    paper_sign = SlidingModeController(ArmSlidingSurface(arm, ARM_ST_SLOPE), PaperSignSuperTwisting(ARM_ST_K1, ARM_ST_K2))
     sol = simulate(plant, paper_sign, task, F, horizon=2.0, dt=DT, transient_s=1.0, state_bound=1e2)
     failures["ST with the paper's sign (omega' = -k2 sign(sigma))"] = {
         "diagnosis": "none at build time (it is a valid ST law with the wrong sign for this sigma)",
@@ -124,8 +125,8 @@ def reproduce_arm(out, *, horizon: float = HORIZON, log=_quiet, label=None) -> d
         "ST": _metrics_json(sol_st, mode="sampled", integrator="rk4", dt=DT, horizon=horizon),
         "PD+": _metrics_json(sol_pd, mode="continuous", integrator="sdirk2", dt=DT, horizon=horizon),
         "diagnosed_failures": failures,
-        "gains": {"ST": {"k1": 63.0, "k2": 1980.0, "slope": 2.9, "L": 1800.0},
-                  "PD+": {"kp": [27.04, 23.04, 16.0, 12.25], "kv": [7.28, 6.72, 5.6, 4.9]}},
+        "gains": {"ST": {"k1": ARM_ST_K1, "k2": ARM_ST_K2, "slope": ARM_ST_SLOPE, "L": ARM_ST_L},
+                  "PD+": {"kp": list(ARM_PD_KP), "kv": list(ARM_PD_KV)}},
         "wall_s": timings,
         "load_average_at_start": load,
     }

@@ -22,23 +22,26 @@ import numpy as np
 
 from .. import PID, exo_super_twisting, simulate
 
+from ..papers import (EXO_C_PAPER, EXO_C_USED, EXO_FAULT_GAIN, EXO_K1, EXO_K2, EXO_LAM_ISTSMC, EXO_LAM_STSMC,
+                      EXO_LAMS_CASE3, EXO_PID_GAINS, EXO_SINE_AMP_DEG, EXO_SINE_OMEGA, EXO_T_FAULT, EXO_TS)
+
 DT = 1e-3  # plant RK4 step [s]
-TS = 0.01  # controller period (Table 1) [s]
+TS = EXO_TS  # controller period (Table 1) [s]
 TRANSIENT = 4.0  # "after transient" metrics start here [s]
 H_STEP = 6.0  # case 1 horizon [s]
 H_SINE = 15.0  # cases 2-4 horizon [s]
-T_FAULT = 5.9  # case 2 fault onset [s]
-FAULT_GAIN = 1.5  # +50 % torque output on joint 2
+T_FAULT = EXO_T_FAULT  # case 2 fault onset [s]
+FAULT_GAIN = EXO_FAULT_GAIN  # +50 % torque output on joint 2
 STEP_DEG = 20.0  # case 1 step amplitude on joint 2 [deg] (not given by the paper)
-SINE_AMP_DEG = (-15.0, 20.0)  # case 4: qr1 = -15 sin(0.5 t) deg, qr2 = 20 sin(0.5 t) deg
-SINE_OMEGA = 0.5  # [rad/s]
+SINE_AMP_DEG = EXO_SINE_AMP_DEG  # case 4: qr1 = -15 sin(0.5 t) deg, qr2 = 20 sin(0.5 t) deg
+SINE_OMEGA = EXO_SINE_OMEGA  # [rad/s]
 
-C_PAPER = (50.0, 1.0, 1.0)  # Table 2 (not Hurwitz: refused)
-C_USED = (125.0, 75.0, 15.0)  # triple pole at -5
-K1_PAPER, K2_PAPER = 40.0, 200.0
-LAM_STSMC, LAM_ISTSMC = -0.5, -0.3
-LAMS_CASE3 = (-0.45, -0.3, -0.1)
-PID_GAINS = dict(kp=(0.15, 2.0), ki=(1.0, 13.0), kd=(0.001, 0.005))  # Table 2, per joint
+C_PAPER = EXO_C_PAPER  # Table 2 (not Hurwitz: refused)
+C_USED = EXO_C_USED  # triple pole at -5
+K1_PAPER, K2_PAPER = EXO_K1, EXO_K2
+LAM_STSMC, LAM_ISTSMC = EXO_LAM_STSMC, EXO_LAM_ISTSMC
+LAMS_CASE3 = EXO_LAMS_CASE3
+PID_GAINS = EXO_PID_GAINS  # Table 2, per joint
 RECOVERY_BANDS = (1e-2, 1e-3)  # [rad]; the first is the primary `recovery_time_s`
 T_RECOVER_DESIGN = 1.0  # [s]: L = (size of the fault's jump in ds/dt) / this (see levant_from_fault)
 COMMUTATION_HALF_WINDOW = (0.5, 1.0)  # window [t_rev - 0.5, t_rev + 1.0] s around each reference reversal

@@ -24,6 +24,8 @@ import time
 import tomllib
 from pathlib import Path
 
+from ..papers import ARM_TORQUE_LIMIT
+
 TARGETS = ("arm-st", "arm-cst", "arm-ist", "arm-cist", "exo-istsmc", "arm-pdplus")
 
 _COMMON = {
@@ -114,7 +116,7 @@ _EXO = {
 _PDPLUS = {
     "seed": 0,
     "heldout_seed": 1000,
-    "torque_limit": 2.5,  # [N m] the arm paper's actuator limit
+    "torque_limit": ARM_TORQUE_LIMIT,  # [N m] the arm paper's actuator limit
     "dt": 2.5e-4,  # RK4 step of the continuous PD+ loop [s]
     "train_horizon_s": 1.5,
     "transient_s": 0.75,  # lost tracking: |e| > bound on a joint after this time (training rollouts)
@@ -146,12 +148,12 @@ _PDPLUS = {
     "gpu_heldout_n": 4096,
 }
 DEFAULTS = {
-    "arm-st": {**_COMMON, "torque_limit": 2.5, "kind": "st"},
+    "arm-st": {**_COMMON, "torque_limit": ARM_TORQUE_LIMIT, "kind": "st"},
     # 1.6 N m: the tightest limit (in steps of 0.05) that leaves the tracking torque plus the disturbance bound
     # inside it on every joint (joint 2: 0.72 + 0.8 N m, margin 0.08); docs/tuning.md, "The arm-cst limit study".
     "arm-cst": {**_COMMON, "torque_limit": 1.6, "kind": "cst"},
     # The implicit law (Seeber & Andritsch 2025) and its conditioned form, with arm-st's and arm-cst's recipes.
-    "arm-ist": {**_COMMON, "torque_limit": 2.5, "kind": "ist"},
+    "arm-ist": {**_COMMON, "torque_limit": ARM_TORQUE_LIMIT, "kind": "ist"},
     "arm-cist": {**_COMMON, "torque_limit": 1.6, "kind": "cist"},
     "exo-istsmc": _EXO,
     "arm-pdplus": _PDPLUS,

@@ -37,14 +37,15 @@ import numpy as np
 
 from .._checks import RK4_REAL_STABILITY
 from ..plants.manipulator import mass_matrix
+from ..papers import ARM_PD_WN, ARM_PD_ZETA
 
 __all__ = ["WN_RANGE", "ZETA_RANGE", "PAPER_WN", "PAPER_ZETA", "DT_PD", "kv_max", "pdplus_from_raw",
            "pdplus_to_raw"]
 
 WN_RANGE = (0.5, 20.0)  # [rad/s]
 ZETA_RANGE = (0.2, 2.0)  # [-]
-PAPER_WN = (5.2, 4.8, 4.0, 3.5)
-PAPER_ZETA = 0.7
+PAPER_WN = ARM_PD_WN  # stjax.papers
+PAPER_ZETA = ARM_PD_ZETA
 DT_PD = 2.5e-4  # [s] RK4 step of the continuous PD+ loop (stjax demo's arm stage)
 KV_SAFETY = 0.8
 

@@ -12,6 +12,7 @@ import numpy as np
 
 from ..stability import seeber_horn_2017
 from .family import random_phase_disturbance
+from ..papers import ARM_ST_K1, ARM_ST_K2, ARM_ST_SLOPE
 
 __all__ = ["hand_grid", "paper_design", "certificate", "family_fn"]
 
@@ -32,7 +33,7 @@ def family_fn(n_dof: int):
 
 def paper_design(n=4):
     """The arm paper's gains (k1 = 63, k2 = 1980, slope 2.9) for every joint."""
-    return {"k1": np.full(n, 63.0), "k2": np.full(n, 1980.0), "surface_slope": np.full(n, 2.9)}
+    return {"k1": np.full(n, ARM_ST_K1), "k2": np.full(n, ARM_ST_K2), "surface_slope": np.full(n, ARM_ST_SLOPE)}
 
 
 def hand_grid(L, margins=HAND_MARGINS, slopes=HAND_SLOPES):
