@@ -90,6 +90,7 @@ def test_conditioning_acts(runs):
         assert d.max() > 0.5, be
 
 
+@pytest.mark.slow  # three engines at Ts = 2 ms (~31 s of CPU): `pytest -m slow`
 def test_batched_conditioned_implicit_with_a_hold_of_two_steps(setting, arm):
     """A batched controller (gains and limit per realisation, as the tuner's populations are), the kernel's other
     route (the controller's own kinematics pass) and a zero-order hold over 2 steps with the law built for Ts = 2 ms:

@@ -90,6 +90,7 @@ def runs(tmp_path_factory):
     return run("a"), run("b"), run("a")
 
 
+@pytest.mark.slow  # three exo-istsmc CLI runs in the module fixture (~35 s of CPU): `pytest -m slow`
 def test_cli_writes_tuned_json(runs):
     a, _, _ = runs
     check_exo_tuned_json(a)
@@ -109,6 +110,7 @@ def test_cli_writes_tuned_json(runs):
         check_exo_tuned_json(a)
 
 
+@pytest.mark.slow  # three exo-istsmc CLI runs in the module fixture (~35 s of CPU): `pytest -m slow`
 def test_cli_same_seed_same_result_and_resume(runs):
     a, b, c = runs
     assert b["gains"] == c["gains"]  # a's gains were deleted above; c resumed a

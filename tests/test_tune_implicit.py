@@ -41,6 +41,7 @@ def _implicit_certificate(c, L):
     assert c["T"] == 1e-3
 
 
+@pytest.mark.slow  # arm-ist end to end (~33 s of CPU): `pytest -m slow`
 def test_tune_arm_ist_schema(tmp_path):
     a = _run(tmp_path, "arm-ist")
     stjax.check_tuned_json(a, "arm-ist")
