@@ -121,6 +121,7 @@ def test_problem_and_engine_selection(loop):
         engines.select_engine(pd, "pallas")
 
 
+@pytest.mark.slow  # three engines over the full default start (~33 s of CPU): `pytest -m slow`
 def test_default_start_is_exactly_on_the_reference(loop):
     """Without x0 every engine starts from the first row of the reference table its loop reads: sigma(0) = 0
     exactly, so the super-twisting integrator does not move in the first step (it moved by +-k2 dt when the start

@@ -60,6 +60,7 @@ def test_tune_arm_st_schema_and_determinism(tmp_path):
         stjax.check_tuned_json(a, "arm-st")
 
 
+@pytest.mark.slow  # two tunings and the held-out designs of arm-cst (~31 s of CPU): `pytest -m slow`
 def test_tune_arm_cst_schema(tmp_path):
     """arm-cst: the conditioned law tuned and held out on the fast path, the plain law tuned beside it at the same
     limit, its published-condition flag and the plain law's held-out row in tuned.json."""
