@@ -119,6 +119,7 @@ def preset(name: str, config: dict | None = None) -> TuningProblem:
     """The training :class:`~stjax.tune.TuningProblem` of a preset, with the recipe's defaults (``config``
     overrides keys; :func:`stjax.tune.cli.load_config`'s checks apply)."""
     from .cli import load_config
+    from .config_rules import check_config
 
     p = get_preset(name)
     cfg = load_config(name)
@@ -127,16 +128,8 @@ def preset(name: str, config: dict | None = None) -> TuningProblem:
         if unknown:
             raise ValueError(f"preset({name!r}): unknown keys {unknown}; allowed: {', '.join(sorted(cfg))}.")
         cfg.update(config)
-        _check(name, cfg)
+        check_config(name, cfg)
     return p.build(resolve_scale(cfg))
-
-
-def _check(name, cfg):
-    try:
-        from .config_rules import check_config
-    except ImportError:  # pragma: no cover
-        return
-    check_config(name, cfg)
 
 
 @dataclasses.dataclass

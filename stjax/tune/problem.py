@@ -343,6 +343,11 @@ class TuningProblem:
         c = jnp.asarray(self.constraint(params))
         return jnp.sum(jnp.maximum(c, 0.0))
 
+    @staticmethod
+    def penalty(violation, weight):
+        """The constraint's cost on the objective: ``weight * (1 + violation)`` where ``violation > 0``, else 0."""
+        return jnp.where(violation > 0, weight * (1.0 + violation), 0.0)
+
     def feasible(self, raw) -> bool:
         return bool(self.violation(self.parameterisation.from_raw(jnp.asarray(raw))) <= 0)
 
@@ -364,7 +369,7 @@ class TuningProblem:
         m, s = (rollouts or self.rollouts)(raws, keys)
         f, aux = objective_from_metrics(m, s, self._weights(wvec), aux=True)
         viol = jax.vmap(lambda r: self.violation(self.parameterisation.from_raw(r)))(raws)
-        f = f + wvec[-2] + jnp.where(viol > 0, wvec[-1] * (1.0 + viol), 0.0)
+        f = f + wvec[-2] + self.penalty(viol, wvec[-1])
         return f, {**aux, "violation": viol}
 
     def design_log(self, raw) -> dict:

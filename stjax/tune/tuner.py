@@ -254,8 +254,7 @@ def _pathwise(problem, raw, keys, width, wvec, ratio):
     g, var, info = pathwise_objective_grad(problem, raw, keys, width, ratio, wvec)
 
     def penalty(r):
-        v = problem.violation(problem.parameterisation.from_raw(r))
-        return jnp.where(v > 0, wvec[-1] * (1.0 + v), 0.0)
+        return problem.penalty(problem.violation(problem.parameterisation.from_raw(r)), wvec[-1])
 
     pen, gpen = jax.value_and_grad(penalty)(raw)
     return g + gpen, var, {"objective": info["objective"] + pen, "dropped": info["dropped"]}
@@ -263,16 +262,9 @@ def _pathwise(problem, raw, keys, width, wvec, ratio):
 
 # -- progress ---------------------------------------------------------------------------------------------------------
 def _progress(progress, total, desc, initial=0):
-    try:
-        from .._progress import Progress, progress_mode
+    from .._progress import Progress, progress_mode
 
-        return Progress(total=total, desc=desc, mode=progress_mode(progress), initial=initial)
-    except ImportError:  # pragma: no cover - until the shared module lands
-        if progress is False or progress == "none":
-            return None
-        from tqdm import tqdm
-
-        return tqdm(total=total, desc=desc, initial=initial)
+    return Progress(total=total, desc=desc, mode=progress_mode(progress), initial=initial)
 
 
 # -- checkpoints ------------------------------------------------------------------------------------------------------
@@ -320,8 +312,6 @@ def _check_args(problem, method, iterations, batch, key, opts):
     out = {k: opts.get(k, _OPTIONS[k][0]) for k in allowed}
     if out.get("popsize") is None and "popsize" in allowed:
         out["popsize"] = 2 * int(out["n_pairs"]) + 1
-    if method in ("pathwise", "mixed") and not problem.smoothable:
-        pass  # the exact law is differentiated (documented)
     return out
 
 
@@ -587,7 +577,7 @@ def evaluate(problem: TuningProblem, params: dict, *, n, key, horizon=None, out_
     track, cost = realisation_terms(mc.metrics, np.asarray(mc.status), o.weights)
     viol = float(problem.violation({k: jnp.asarray(v) for k, v in params.items()}))
     met.update(objective=float(design_objective(track, cost, o.weights)) + o.offset
-               + (o.constraint * (1 + viol) if viol > 0 else 0.0),
+               + float(problem.penalty(viol, o.constraint)),
                wall_s=wall, backend=mc.backend, rollouts=int(n), feasible=viol <= 0)
     if return_iae:
         met["_iae"] = np.where(np.asarray(mc.status) == 0, np.asarray(mc.metrics["iae_integral"]).sum(1), np.inf)
