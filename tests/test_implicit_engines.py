@@ -146,16 +146,26 @@ def test_simulate_runs_the_laws_own_sample(arm):
     np.testing.assert_allclose(vector_sample(arm_law(plain)[0], z, y, refs).tau, p_out.tau, rtol=1e-13)
 
 
-@pytest.mark.xfail(strict=True, reason="stjax/engines/cpu_fast.batch_checks calls the controller's validate only "
-                   "for an unbatched controller (in_axes[1] is None); the implicit law's Ts check (static) is then "
-                   "skipped on the fast path and the kernel for a batched controller. Needs an engine change.")
 def test_batch_engines_check_the_laws_period_for_a_batched_controller(setting, arm):
+    """A batched population of implicit laws built for 1 ms in a loop sampled at 2 ms: every engine refuses it with
+    the law's own one-line error (the batch engines trace validate per design, as the general engine's vmap does);
+    the same population at its own period, and with check=False (as stjax.simulate's), passes the checks."""
     plant, task, dist, x0, _ = setting
-    ctrl = jax.vmap(lambda a: stjax.arm_implicit_st(arm, k1=a))(jnp.array([40.0, 63.0, 80.0, 63.0]))
-    p = engines.make_problem(plant, ctrl, task, dist, x0=x0, in_axes=(None, 0, 0, None), horizon=0.01, dt=1e-3,
-                             Ts=2e-3)
-    with pytest.raises(ValueError, match="built for Ts = 0.001 s but the loop samples at Ts = 0.002 s"):
-        cpu_fast.batch_checks("fast path", p)
+    k1 = jnp.array([40.0, 63.0, 80.0, 63.0])
+    for build in (lambda a: stjax.arm_implicit_st(arm, k1=a),
+                  lambda a: stjax.arm_conditioned_implicit_st(arm, k1=a, tau_max=np.full(4, LIM))):
+        ctrl = jax.vmap(build)(k1)
+        errors = set()
+        for be, extra in ENGINE_RUNS:
+            with pytest.raises(ValueError, match="built for Ts = 0.001 s but the loop samples at Ts = 0.002 s") as e:
+                stjax.simulate_batch(plant, ctrl, task, dist, x0=x0, in_axes=(None, 0, 0, None), backend=be,
+                                     horizon=0.01, dt=1e-3, Ts=2e-3, **extra)
+            errors.add(str(e.value))
+        assert len(errors) == 1 and "\n" not in errors.pop()
+        for check, Ts in ((True, 1e-3), (False, 2e-3)):
+            p = engines.make_problem(plant, ctrl, task, dist, x0=x0, in_axes=(None, 0, 0, None), horizon=0.01,
+                                     dt=1e-3, Ts=Ts, check=check)
+            cpu_fast.batch_checks("fast path", p)
 
 
 def test_batch_engines_check_the_laws_period_for_a_shared_controller(setting):

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._types import ArrayLike, Float, JointVector
-from .base import Disturbance
+from .base import CosineForm, Disturbance
 
 if TYPE_CHECKING:  # annotation only: disturbances sit beside the plants, not above them
     from ..plants.manipulator import SerialManipulator
@@ -49,6 +49,13 @@ class CosineStateDisturbance(Disturbance):
 
     def __call__(self, t, q, qd):
         return -self.amplitude * jnp.cos(self.omega * t + self.q_gain * q + self.qd_gain * qd + self.phase)
+
+    def closed_form(self) -> CosineForm | None:
+        """Its fields as the batch engines' :class:`~stjax.disturbances.base.CosineForm` (``None`` for a subclass
+        that redefines ``__call__``)."""
+        if type(self).__call__ is not CosineStateDisturbance.__call__:
+            return None
+        return CosineForm(self.amplitude, self.omega, self.q_gain, self.qd_gain, self.phase)
 
     @property
     def bound(self):

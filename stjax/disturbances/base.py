@@ -13,18 +13,41 @@ evaluation of the vector field. Its call signature is the plant's:
 Families that bound themselves expose ``bound`` (the sup-norm of what they return). Random families are functions of
 a PRNG key returning a disturbance. :class:`NoDisturbance` is the zero disturbance of *every* plant; ``None`` passed
 to :func:`stjax.simulate` means it.
+
+What the batch engines ask of a manipulator disturbance is ``closed_form()``: one of the per-joint closed forms they
+evaluate element-wise (:class:`ZeroForm`, :class:`CosineForm`), or ``None`` (the default): then the CPU fast path
+calls the disturbance itself under ``vmap`` and the GPU kernel refuses it with the reason. A disturbance of any
+class that returns a form runs on both; a subclass that redefines ``__call__`` states its own form (the defaults of
+:class:`NoDisturbance` and :class:`~stjax.CosineStateDisturbance` return ``None`` for such a subclass).
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import equinox as eqx
 import jax.numpy as jnp
 
 from .._types import Array, Float
 
-__all__ = ["Disturbance", "ExoDisturbanceTerms", "NoDisturbance"]
+__all__ = ["Disturbance", "ExoDisturbanceTerms", "NoDisturbance", "ZeroForm", "CosineForm"]
+
+
+class ZeroForm(NamedTuple):
+    """The closed form ``F = 0`` (what :meth:`NoDisturbance.closed_form` returns)."""
+
+
+class CosineForm(NamedTuple):
+    """The closed form ``F_i = -amplitude_i cos(omega_i t + q_gain_i q_i + qd_gain_i qd_i + phase_i)`` [N m] (the
+    arm paper's family, :class:`~stjax.CosineStateDisturbance`). Each field is a scalar (shared by a batch) or
+    ``(n_dof,)`` (with a leading batch axis where the disturbance is batched): amplitude [N m], omega [rad/s], q_gain
+    [1], qd_gain [s], phase [rad]. The batch engines evaluate it per joint in this expression's order."""
+
+    amplitude: Any
+    omega: Any
+    q_gain: Any
+    qd_gain: Any
+    phase: Any
 
 
 class Disturbance(eqx.Module):
@@ -32,6 +55,12 @@ class Disturbance(eqx.Module):
 
     def __call__(self, t, *state):
         raise NotImplementedError
+
+    def closed_form(self) -> ZeroForm | CosineForm | None:
+        """This disturbance as one of the closed forms the batch engines evaluate per joint, from its fields (also
+        on a batched disturbance, outside ``vmap``: return fields or element-wise expressions of them); ``None``:
+        none (module docstring)."""
+        return None
 
 
 class ExoDisturbanceTerms(NamedTuple):
@@ -57,3 +86,6 @@ class NoDisturbance(Disturbance):
             z = jnp.zeros((2,), jnp.asarray(q).dtype)
             return ExoDisturbanceTerms(z, z, jnp.ones_like(z))
         return jnp.zeros_like(qd)
+
+    def closed_form(self) -> ZeroForm | None:
+        return ZeroForm() if type(self).__call__ is NoDisturbance.__call__ else None

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._checks import concrete
+from ..plants.base import rigid_arm
 
 __all__ = ["fold_spec", "same_arm", "concretely_equal"]
 
@@ -67,11 +68,19 @@ def nominal_arm(controller):
     return law.nominal
 
 
+def plant_arm(plant):
+    """The plant's true arm, from the rigid-arm form it states (:func:`stjax.plants.base.rigid_arm`)."""
+    form, why = rigid_arm(plant)
+    if form is None:
+        raise ValueError(f"stjax.engines: {why}.")
+    return form.arm
+
+
 def fold_spec(plant, controller, in_axes=(None, None, 0, None)):
     """The static fold specification ``(plant's arm, controller's nominal arm)`` for concrete parameters (either
     part ``None`` where its values are traced or ``plant`` is None). :func:`stjax.monte_carlo` computes it on the
     host and passes it to the batch engines as ``fold=``."""
-    p = None if plant is None else _arm_fold(plant.arm, in_axes[0] == 0)
+    p = None if plant is None else _arm_fold(plant_arm(plant), in_axes[0] == 0)
     c = _arm_fold(nominal_arm(controller), in_axes[1] == 0)
     return (p, c)
 
@@ -138,7 +147,7 @@ def same_arm(plant, controller, in_axes=(None, None, 0, None)):
     parameter (and neither is batched) / are not; ``None``: not concrete (traced)."""
     if in_axes[0] is not None or in_axes[1] is not None:
         return False
-    return concretely_equal(plant.arm, nominal_arm(controller))
+    return concretely_equal(plant_arm(plant), nominal_arm(controller))
 
 
 

@@ -10,6 +10,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..disturbances.base import CosineForm, ZeroForm
+
 __all__ = ["poly_sincos"]
 
 
@@ -165,13 +167,22 @@ def _sincos(t, mode):
 
 
 
-# The fields of a stjax.CosineStateDisturbance, in the order cosine_disturbance takes them.
-COSINE_FIELDS = ("amplitude", "omega", "q_gain", "qd_gain", "phase")
+# The fields of a closed cosine form (stjax.disturbances.base.CosineForm), in the order cosine_disturbance takes them.
+COSINE_FIELDS = CosineForm._fields
+
+
+def disturbance_form(disturbance):
+    """The closed form a disturbance states (``disturbance.closed_form()``: a :class:`ZeroForm` or a
+    :class:`CosineForm`), or ``None``."""
+    own = getattr(disturbance, "closed_form", None)
+    form = own() if callable(own) else None
+    return form if isinstance(form, (ZeroForm, CosineForm)) else None
 
 
 def cosine_disturbance(p, t, q, qd, sincos):
-    """:class:`stjax.CosineStateDisturbance`'s ``F_i = -amplitude_i cos(omega_i t + q_gain_i q_i + qd_gain_i qd_i +
-    phase_i)`` per joint over scalar lists (the class's own expression, in the same order, with the engine's cosine):
-    ``p`` maps each of :data:`COSINE_FIELDS` to a sequence of per-joint values. Both batch engines call this."""
+    """The cosine form's ``F_i = -amplitude_i cos(omega_i t + q_gain_i q_i + qd_gain_i qd_i + phase_i)`` per joint
+    over scalar lists (:class:`stjax.CosineStateDisturbance`'s own expression, in the same order, with the engine's
+    cosine): ``p`` maps each of :data:`COSINE_FIELDS` to a sequence of per-joint values. Both batch engines call
+    this."""
     return [-p["amplitude"][i] * _sincos(p["omega"][i] * t + p["q_gain"][i] * q[i] + p["qd_gain"][i] * qd[i]
                                          + p["phase"][i], sincos)[0] for i in range(len(q))]

@@ -12,9 +12,11 @@ The engine holds only the layout, the packing and the driver loop: the controlle
 (:class:`stjax.control.arm.ArmLaw`: ``reach`` and ``command``, the one definition :func:`stjax.simulate` also runs),
 the saturation, hold update and status test are :mod:`stjax.closed_loop`'s, the plant step
 :func:`stjax.integrators.rk4_step`, the metrics :mod:`stjax.metrics`; it agrees with ``jax.vmap(simulate)`` to
-rounding (tests/test_engines.py). Supported: :class:`~stjax.ManipulatorPlant` under any controller that states an
+rounding (tests/test_engines.py). Supported: a plant that states a :class:`~stjax.plants.base.RigidArm`
+(:func:`stjax.plants.base.rigid_arm`: :class:`~stjax.ManipulatorPlant`) under any controller that states an
 :class:`~stjax.control.arm.ArmLaw` (:func:`stjax.control.arm.arm_law`: the arm's plain and conditioned
-super-twisting), any disturbance pytree, RK4 or Euler, no measurement noise, no trajectory recording.
+super-twisting), any disturbance pytree (one that states a closed form, :meth:`stjax.Disturbance.closed_form`, is
+evaluated by it per joint, others under ``vmap``), RK4 or Euler, no measurement noise, no trajectory recording.
 Measurements: docs/performance.md.
 """
 
@@ -31,16 +33,16 @@ import numpy as np
 from .._math import st_powers
 from ..closed_loop import hold_update, saturate, state_status
 from ..control.arm import arm_law
-from ..disturbances import CosineStateDisturbance, NoDisturbance
+from ..disturbances.base import CosineForm, ZeroForm
 from ..integrators import rk4_step
 from ..metrics import failure_step, finalize_status, freeze, metrics_finalize, metrics_init, metrics_update
-from ..plants.base import ManipulatorPlant
+from ..plants.base import rigid_arm
 from ..simulate import STATUS_OK, Solution
 from ..tasks import time_derivatives
 from ._fold import _cast, _fold_arm, _per_joint, _to_minor, fold_spec
 from ._options import Exponent, FastOptions, Problem, exponent_form
 from ._rigid_body import _cholesky_solve, _dot, _forward_dynamics, _kinematics, _mass_matrix, _materialize, _rnea
-from ._scalar import COSINE_FIELDS, _sub, _vsub, cosine_disturbance
+from ._scalar import _sub, _vsub, cosine_disturbance, disturbance_form
 
 __all__ = ["supported", "run", "arm_st_supported", "chunk_options"]
 
@@ -50,10 +52,12 @@ _INTEGRATORS = ("rk4", "euler")
 
 
 def arm_st_supported(plant, controller, cfg) -> tuple[bool, str]:
-    """Whether the loop is a sampled arm loop under a law that states its per-joint form
-    (:func:`stjax.control.arm.arm_law`: plain and conditioned super-twisting), which the fast path computes."""
-    if type(plant) is not ManipulatorPlant:
-        return False, f"plant is {type(plant).__name__}, not ManipulatorPlant"
+    """Whether the loop is a sampled loop of a rigid arm (:func:`stjax.plants.base.rigid_arm`) under a law that
+    states its per-joint form (:func:`stjax.control.arm.arm_law`: plain and conditioned super-twisting), which the
+    fast path computes."""
+    form, why = rigid_arm(plant)
+    if form is None:
+        return False, why
     law, why = arm_law(controller)
     if law is None:
         return False, why
@@ -65,7 +69,7 @@ def arm_st_supported(plant, controller, cfg) -> tuple[bool, str]:
         return False, "measurement noise"
     if cfg.record_every:
         return False, "trajectory recording"
-    if np.shape(plant.arm.d)[-1] != np.shape(law.nominal.d)[-1]:
+    if np.shape(form.arm.d)[-1] != np.shape(law.nominal.d)[-1]:
         return False, "plant and controller have different numbers of joints"
     return True, ""
 
@@ -91,12 +95,30 @@ def batch_checks(name, problem: Problem):
     ok, why = supported(problem)
     if not ok:
         raise ValueError(f"{name}: configuration not supported ({why}); use stjax.simulate_batch.")
-    cfg = problem.config
-    validate = getattr(problem.controller, "validate", None)
-    if validate is not None and problem.in_axes[1] is None:
-        validate(problem.plant, dt=cfg.dt, Ts=cfg.dt * cfg.n_sub, y0=None, integrator=cfg.integrator)
+    validate_designs(problem)
     if problem.batch_size is None:
         raise ValueError(f"{name}: nothing is batched; pass `batch_size`.")
+
+
+def validate_designs(problem: Problem):
+    """The controller's ``validate`` against each realisation's plant and design, as the general engine calls it
+    (inside ``vmap`` over the batched ones, here traced abstractly: ``jax.eval_shape``, nothing runs): trace-time
+    checks (a law's sampling period, static fields) raise their own error for a batched controller too; checks of
+    concrete values see tracers there, as in the general engine. Not called with ``check=False``."""
+    validate = getattr(problem.controller, "validate", None)
+    if validate is None or not problem.check:
+        return
+    cfg = problem.config
+    pax, cax = problem.in_axes[:2]
+
+    def check(plant, controller):
+        controller.validate(plant, dt=cfg.dt, Ts=cfg.dt * cfg.n_sub, y0=None, integrator=cfg.integrator)
+
+    if pax is None and cax is None:
+        check(problem.plant, problem.controller)
+    else:
+        jax.eval_shape(eqx.filter_vmap(check, in_axes=(pax, cax), axis_size=problem.batch_size),
+                       problem.plant, problem.controller)
 
 
 def run(problem: Problem, options: FastOptions = FastOptions()) -> Solution:
@@ -167,18 +189,24 @@ def _powers_no_pow_jvp(known, primals, tangents):
     return _powers_no_pow(*primals, known), t_out
 
 
-def _disturbance_fn(disturbance, dist, dax, n, options):
-    """``F(t, q, qd) -> [n]`` over batch-minor arrays."""
-    if isinstance(disturbance, NoDisturbance):
+def _disturbance_fn(disturbance, dax, n, dtype, options):
+    """``F(t, q, qd) -> [n]`` over batch-minor arrays: by the disturbance's closed form where it states one
+    (:func:`~stjax.engines._scalar.disturbance_form`), else the disturbance itself under ``vmap``."""
+    form = disturbance_form(disturbance)
+    if isinstance(form, ZeroForm):
         return lambda t, q, qd: [0.0] * n
-    if options.special_disturbance and type(disturbance) is CosineStateDisturbance:
-        # The class's own expression, per joint over batch-minor arrays (no stack / vmap), same order. The
-        # parameters are sliced per joint inside the loop body, as measured (sliced once outside it, XLA:CPU fused
-        # the step differently and the results moved by 2e-14: benchmarks/ab_bits.py).
+    if options.special_disturbance and isinstance(form, CosineForm):
+        # A batched form's scalar fields (a Python number, 0-d) are shared by the batch; its arrays are batched.
+        rows = {k: _cast(_to_minor(v, dax == 0 and np.ndim(v) > 0), dtype) for k, v in form._asdict().items()}
+
+        # The form's expression, per joint over batch-minor arrays (no stack / vmap), same order. The parameters
+        # are sliced per joint inside the loop body, as measured (sliced once outside it, XLA:CPU fused the step
+        # differently and the results moved by 2e-14: docs/performance.md, ninth session).
         def F(t, q, qd):
-            p = {k: [jnp.asarray(getattr(dist, k))[i] for i in range(n)] for k in COSINE_FIELDS}
+            p = {k: [_per_joint(v, i, dax == 0 and np.ndim(v) > 0) for i in range(n)] for k, v in rows.items()}
             return cosine_disturbance(p, t, q, qd, options.sincos)
         return F
+    dist = _cast(_to_minor(disturbance, dax == 0), dtype)
     if dax == 0:
         def F(t, q, qd):
             out = jax.vmap(lambda d, a, b: d(t, a, b), in_axes=(-1, -1, -1), out_axes=-1)(
@@ -222,22 +250,21 @@ class _NominalModel:
 
 def _core(problem: Problem, opts: FastOptions):
     cfg, B, dtype = problem.config, problem.batch_size, problem.dtype
-    plant, controller = problem.plant, problem.controller
     pax, cax, dax, xax = problem.in_axes
     fold = opts.fold
-    law, _ = arm_law(controller)
-    arm = _fold_arm(_cast(_to_minor(plant.arm, pax == 0), dtype), fold[0], pax == 0)
-    tau_max = _cast(_to_minor(plant.tau_max, pax == 0), dtype)
+    law, _ = arm_law(problem.controller)
+    rigid, _ = rigid_arm(problem.plant)
+    arm = _fold_arm(_cast(_to_minor(rigid.arm, pax == 0), dtype), fold[0], pax == 0)
+    tau_max = _cast(_to_minor(rigid.tau_max, pax == 0), dtype)
     nom = _fold_arm(_cast(_to_minor(law.nominal, cax == 0), dtype), fold[1], cax == 0)
-    n = int(np.shape(plant.arm.d)[-1])  # also for a batched plant, whose d is (batch, n_dof)
+    n = int(np.shape(rigid.arm.d)[-1])  # also for a batched plant, whose d is (batch, n_dof)
     cb = cax == 0
     joints = lambda p: [_per_joint(_cast(_to_minor(p, cb), dtype), i, cb) for i in range(n)]  # noqa: E731
     g = {k: joints(v) for k, v in law.gains.items()}
-    dist = _cast(_to_minor(problem.disturbance, dax == 0), dtype)
     h = cfg.dt * cfg.n_sub
     sincos = opts.sincos
     tau_lim = [jnp.asarray(tau_max)[i] if jnp.ndim(tau_max) else tau_max for i in range(n)]
-    F = _disturbance_fn(problem.disturbance, dist, dax, n, opts)
+    F = _disturbance_fn(problem.disturbance, dax, n, dtype, opts)
 
     def powers(sigma, lam, width):
         return st_powers_joints(sigma, lam, width, opts.exponent)

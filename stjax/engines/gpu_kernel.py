@@ -13,8 +13,9 @@ The kernel holds only the layout (packing into one shared vector and per-realisa
 registers) and the driver loop: the controller's sample is the law's own (:class:`stjax.control.arm.ArmLaw`), the
 saturation, hold update and status test :mod:`stjax.closed_loop`'s, the plant step
 :func:`stjax.integrators.rk4_step`. Supported: what the fast path supports (every law that states an ``ArmLaw``:
-plain and conditioned super-twisting), with the plant shared by the batch (``in_axes[0] is None``) and the
-disturbance either none or a :class:`stjax.CosineStateDisturbance` (shared or per realisation).
+plain and conditioned super-twisting), with the plant shared by the batch (``in_axes[0] is None``) and a
+disturbance that states a closed form (:meth:`stjax.Disturbance.closed_form`: none, or the cosine form of
+:class:`stjax.CosineStateDisturbance`; shared or per realisation).
 
 Forward-mode derivatives (``jax.jvp``, ``jax.jacfwd``) go through the kernel: the kernel call is a ``custom_jvp``
 whose rule runs a tangent kernel, the same loop under ``jax.jvp`` at trace time (tangents as a second set of
@@ -36,7 +37,7 @@ import numpy as np
 from .._math import st_powers
 from ..closed_loop import hold_update, saturate, state_status
 from ..control.arm import arm_law
-from ..disturbances import CosineStateDisturbance, NoDisturbance
+from ..disturbances.base import ZeroForm
 from ..integrators import RK4_TABLEAU, rk4_step
 from ..metrics import SHARED_FIELDS, MetricsState, failure_step, finalize_status, freeze, initial_value
 from ..metrics import metrics_finalize
@@ -47,7 +48,8 @@ from . import cpu_fast
 from ._fold import ARM_FIELDS, _arm_view, concretely_equal, same_arm
 from ._options import Exponent, KernelOptions, Problem
 from ._rigid_body import _cholesky_solve, _forward_dynamics, _kinematics, _mass_matrix, _rnea
-from ._scalar import COSINE_FIELDS, _sub, cosine_disturbance
+from ..plants.base import rigid_arm
+from ._scalar import COSINE_FIELDS, _sub, cosine_disturbance, disturbance_form
 
 __all__ = ["supported", "run"]
 
@@ -64,8 +66,9 @@ def supported(problem: Problem) -> tuple[bool, str]:
     if problem.in_axes[0] is not None:
         return False, "the plant is batched (the kernel takes one plant for the whole batch)"
     d = problem.disturbance
-    if d is not None and not isinstance(d, (NoDisturbance, CosineStateDisturbance)):
-        return False, f"disturbance is {type(d).__name__}, not CosineStateDisturbance or none"
+    if disturbance_form(d) is None:
+        return False, (f"disturbance is {type(d).__name__}, which states no closed form the kernel evaluates "
+                       "(closed_form(): a ZeroForm or a CosineForm)")
     return True, ""
 
 
@@ -135,7 +138,7 @@ def run(problem: Problem, options: KernelOptions = KernelOptions()) -> Solution:
         options, exponent=exponent, sincos="poly-floor" if options.sincos == "poly" else "lib",
         same_arm=resolve_same_arm(options.same_arm, plant, controller, in_axes),
         fold=cpu_fast.resolve_fold(options.fold, plant, controller, in_axes))
-    same_kin = _same_kinematics(plant.arm, arm_law(controller)[0].nominal) and in_axes[1] is None
+    same_kin = _same_kinematics(rigid_arm(plant)[0].arm, arm_law(controller)[0].nominal) and in_axes[1] is None
     return _pallas_jit(problem, resolved, same_kin)
 
 
@@ -148,15 +151,16 @@ def _same_kinematics(arm, nom):
 def _pallas_core(problem: Problem, opts: KernelOptions, same_kin: bool):
     from jax.experimental import pallas as pl
 
-    plant, controller, task, disturbance, x0 = (problem.plant, problem.controller, problem.task,
-                                                problem.disturbance, problem.x0)
+    controller, task, x0 = problem.controller, problem.task, problem.x0
+    plant, _ = rigid_arm(problem.plant)  # the plant's rigid arm and limit
     cfg, B, dtype, block, fold = problem.config, problem.batch_size, problem.dtype, opts.block, opts.fold
     sincos, rsqrt = opts.sincos, opts.rsqrt
     _, cax, dax, xax = problem.in_axes
     n = int(np.shape(plant.arm.d)[-1])
     h = cfg.dt * cfg.n_sub
     law, _ = arm_law(controller)
-    no_dist = isinstance(disturbance, NoDisturbance)
+    form = disturbance_form(problem.disturbance)
+    no_dist = isinstance(form, ZeroForm)
 
     # ---- pack: shared scalars into one vector, per-realisation values into rows of one (rows, batch) array
     shared, per = _Layout(), _Layout()
@@ -194,7 +198,8 @@ def _pallas_core(problem: Problem, opts: KernelOptions, same_kin: bool):
         add_shared("classic", jnp.all(jnp.asarray(law.lam) == -0.5), ())
     if not no_dist:
         for k in _DIST_FIELDS:
-            (add_per if dax == 0 else add_shared)("F." + k, getattr(disturbance, k), (n,))
+            v = getattr(form, k)  # a scalar field of a batched form is shared by the batch
+            (add_per if dax == 0 and np.ndim(v) else add_shared)("F." + k, v, (n,))
     # References: (q*, qd*, qdd*) and the tool position of q* at every sample, one shared table.
     ts = cfg.t0 + jnp.arange(cfg.n_macro, dtype=dtype) * h
 

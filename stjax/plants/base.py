@@ -7,10 +7,15 @@ A plant is a pytree with a flat state ``x`` (a 1-D array; its layout is the plan
 * ``initial_state(q0, qd0=None)`` — a state at rest or moving, consistent with the plant (e.g. springs at
   their static deflection);
 * ``n_dof`` (static) and ``tau_max`` (actuator limit per joint, ``inf`` for none) [N m];
-* optionally ``workspace_position(q) -> (3,)`` for workspace-error metrics.
+* optionally ``workspace_position(q) -> (3,)`` for workspace-error metrics;
+* ``rigid_arm() -> RigidArm | None`` — what the batch engines ask of a plant (:class:`RigidArm`: the rigid arm and
+  its actuator limit, whose dynamics they compute themselves), ``None`` (the default) for a plant they do not
+  compute; then only the general engine runs it.
 """
 
 from __future__ import annotations
+
+from typing import Any, NamedTuple
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -19,10 +24,35 @@ import numpy as np
 from .._types import JointVector
 from .manipulator import SerialManipulator, forward_dynamics, forward_kinematics
 
-__all__ = ["Plant", "ManipulatorPlant", "DEFAULT_TAU_MAX"]
+__all__ = ["Plant", "ManipulatorPlant", "DEFAULT_TAU_MAX", "RigidArm", "rigid_arm"]
 
 # The manipulators' actuator limit per joint [N m] when none is given (an assumption: the arm paper names none).
 DEFAULT_TAU_MAX = 2.5
+
+
+class RigidArm(NamedTuple):
+    """What the batch engines need of a plant: the plant is this rigid arm, ``M qdd + C qd + G + B qd + F(t, q, qd) =
+    sat(tau)`` (arm paper eq. 11; :class:`ManipulatorPlant`'s dynamics), with state ``x = (q, qd)``, the workspace
+    position the arm's tool origin, and the limit ``|tau_i| <= tau_max_i``.
+
+    Attributes:
+        arm: the true arm (:class:`~stjax.SerialManipulator`; a leading batch axis on every field where the plant is
+            batched).
+        tau_max: actuator limit [N m], scalar or ``(n_dof,)`` (same batch axis).
+    """
+
+    arm: Any
+    tau_max: Any
+
+
+def rigid_arm(plant) -> tuple[RigidArm | None, str]:
+    """``(RigidArm, "")`` if ``plant`` states one (``plant.rigid_arm()``), else ``(None, reason)``."""
+    own = getattr(plant, "rigid_arm", None)
+    form = own() if callable(own) else None
+    if form is None:
+        return None, (f"plant is {type(plant).__name__}, which states no rigid-arm form the batch engines compute "
+                      "(rigid_arm() is None)")
+    return form, ""
 
 
 class Plant(eqx.Module):
@@ -51,6 +81,10 @@ class Plant(eqx.Module):
         q0 = jnp.asarray(q0)
         qd0 = jnp.zeros_like(q0) if qd0 is None else jnp.asarray(qd0, q0.dtype)
         return jnp.concatenate([q0, qd0])
+
+    def rigid_arm(self) -> RigidArm | None:
+        """The batch engines' form of this plant (:class:`RigidArm`), or ``None``: only the general engine runs it."""
+        return None
 
 
 class ManipulatorPlant(Plant):
@@ -91,3 +125,15 @@ class ManipulatorPlant(Plant):
 
     def workspace_position(self, q):
         return forward_kinematics(self.arm, q)[:3, 3]
+
+    def rigid_arm(self) -> RigidArm | None:
+        """``RigidArm(arm, tau_max)``; ``None`` for a subclass that redefines what the form stands for (the
+        dynamics, the workspace position or the state layout: it states its own form, or none)."""
+        if any(getattr(type(self), m) is not getattr(ManipulatorPlant, m) for m in _RIGID_ARM_METHODS):
+            return None
+        return RigidArm(self.arm, self.tau_max)
+
+
+# What RigidArm stands for in ManipulatorPlant (the batch engines compute these themselves).
+_RIGID_ARM_METHODS = ("dynamics", "workspace_position", "initial_state", "joint_positions", "joint_velocities",
+                      "kinematic_split")
