@@ -1,4 +1,4 @@
-"""``stjax tune arm-st | arm-cst | arm-ist | arm-cist | exo-istsmc | arm-pdplus --out DIR [--config F.toml]``.
+"""``stjax tune arm-st | arm-cst | arm-ist | arm-cist | exo-istsmc | exo-ist | arm-pdplus --out DIR [--config F.toml]``.
 
 arm-st: per-joint (k1, k2, surface slope) of the arm's super-twisting controller, tuned on the random-phase family
 at the actuator limit, inside the Seeber-Horn region of the family's per-joint worst-case L (by construction);
@@ -12,6 +12,8 @@ same seed gives the same result.
 exo-istsmc: per-joint surface poles (Hurwitz by construction), k1, k2 and the exponent lam in (-1/2, 0) of the
 exoskeleton's ISTSMC controller, tuned on the paper's case 4 with its case-2 actuator fault randomised (fault gain,
 onset) plus small smooth torques (stjax.tune.exo).
+exo-ist: the same problem for the STSMC (lam = -1/2) with the proper implicit law (kind = "ist") or the explicit one
+(kind = "st"): poles, k1 and k2 per joint (stjax.tune.exo_ist_run).
 arm-pdplus: per-joint (wn, zeta) of the arm paper's PD+ (kp = wn^2, kv = 2 zeta wn, positive by construction), tuned
 on the random-phase family at the 2.5 N m limit in continuous time (RK4 at 0.25 ms; stjax.tune.pdplus); tuned.json
 only, no figures.
@@ -26,7 +28,7 @@ from pathlib import Path
 
 from ..papers import ARM_TORQUE_LIMIT
 
-TARGETS = ("arm-st", "arm-cst", "arm-ist", "arm-cist", "exo-istsmc", "arm-pdplus")
+TARGETS = ("arm-st", "arm-cst", "arm-ist", "arm-cist", "exo-istsmc", "exo-ist", "arm-pdplus")
 
 _COMMON = {
     "seed": 0,
@@ -156,6 +158,8 @@ DEFAULTS = {
     "arm-ist": {**_COMMON, "torque_limit": ARM_TORQUE_LIMIT, "kind": "ist"},
     "arm-cist": {**_COMMON, "torque_limit": 1.6, "kind": "cist"},
     "exo-istsmc": _EXO,
+    # The exoskeleton's STSMC (lam = -1/2) on exo-istsmc's recipe: the implicit law, or the explicit one (kind = "st").
+    "exo-ist": {**_EXO, "kind": "ist"},
     "arm-pdplus": _PDPLUS,
 }
 

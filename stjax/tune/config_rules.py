@@ -1,9 +1,9 @@
 """Every setting of ``stjax tune``, checked before anything compiles: one table of rules per recipe.
 
-For each recipe (``arm-st``, ``arm-cst``, ``arm-ist``, ``arm-cist``, ``exo-istsmc``, ``arm-pdplus``) :data:`RULES`
-holds, per key, its type, its range and a one-line meaning; :func:`check_config` checks a whole configuration
-against them and against the relations between keys, and raises ``ValueError`` with ONE line naming the key, its
-value and what is allowed::
+For each recipe (``arm-st``, ``arm-cst``, ``arm-ist``, ``arm-cist``, ``exo-istsmc``, ``exo-ist``, ``arm-pdplus``)
+:data:`RULES` holds, per key, its type, its range and a one-line meaning; :func:`check_config` checks a whole
+configuration against them and against the relations between keys, and raises ``ValueError`` with ONE line naming
+the key, its value and what is allowed::
 
     iterations = -5: must be an integer >= 1
     heldout_horizon_s = 1.0: must be > 5 s: the held-out 'after transient' metrics start at 5 s ...
@@ -280,7 +280,9 @@ RULES: dict[str, dict[str, Rule]] = {
         **_SCALE,
     },
 }
-
+RULES["exo-ist"] = {**RULES["exo-istsmc"], "kind": _s(
+    "the law tuned: ist (the proper implicit STSMC, Seeber & Andritsch 2025, built for Ts) or st (the explicit Euler "
+    "STSMC, lam = -1/2), on the same problem", "ist", "st")}
 
 # ---- relations between keys ---------------------------------------------------------------------------------------
 
@@ -314,7 +316,7 @@ def _relations(target, cfg):
             raise _bad("heldout_horizon_s", cfg["heldout_horizon_s"],
                        f"> heldout_transient_s = {tr:g} s: the held-out 'after transient' metrics start there, so a "
                        f"shorter horizon leaves them no sample and every design would read as lost")
-    elif target == "exo-istsmc":
+    elif target in ("exo-istsmc", "exo-ist"):
         _steps("Ts", cfg, "dt")
         _steps("train_horizon_s", cfg, "Ts")
         _steps("heldout_horizon_s", cfg, "Ts")
@@ -372,6 +374,7 @@ _RELATIONS_DOC = {
                    "`transient_s < train_horizon_s`, `heldout_transient_s < heldout_horizon_s`"],
 }
 _RELATIONS_DOC["arm-cst"] = _RELATIONS_DOC["arm-ist"] = _RELATIONS_DOC["arm-cist"] = _RELATIONS_DOC["arm-st"]
+_RELATIONS_DOC["exo-ist"] = _RELATIONS_DOC["exo-istsmc"]
 
 
 def _defaults(target):

@@ -32,7 +32,8 @@ from .presets import Preset, cache_key, register_preset
 from .problem import FunctionParameterisation, Objective, TuningProblem
 from .run import _lst, _short, weights_of
 
-__all__ = ["exo_problem", "exo_default_design", "exo_design", "exo_certificate", "check_exo_tuned_json"]
+__all__ = ["exo_problem", "exo_default_design", "exo_design", "exo_certificate", "hurwitz_certificate",
+           "check_exo_tuned_json"]
 
 
 def _setting():
@@ -81,10 +82,8 @@ def exo_default_design(torque_limit: float = 0.0):
     return exo_design([-5.0, -5.0, -5.0], k1, k2, S.LAM_ISTSMC), lev
 
 
-def exo_certificate(design, L) -> dict:
-    """Per joint: the Hurwitz check of the surface (roots of ``p^3 + c3 p^2 + c2 p + c1``) and the library's
-    ISTSMC condition (:func:`stjax.st_stability_report`: for ``lam != -1/2`` only the unperturbed loop is
-    certified -- finite-time for any ``k1, k2 > 0`` -- and the super-twisting certificates do not apply)."""
+def hurwitz_certificate(design) -> dict:
+    """Per joint: the Hurwitz check of the surface (roots of ``p^3 + c3 p^2 + c2 p + c1``, ``stjax.hurwitz_check``)."""
     from .._checks import hurwitz_check
 
     c = np.asarray(design["c"], np.float64)
@@ -97,13 +96,20 @@ def exo_certificate(design, L) -> dict:
             ok.append(True)
         except ValueError:
             ok.append(False)
+    return {"hurwitz": bool(all(ok)), "hurwitz_per_joint": ok, "roots_per_joint": roots,
+            "poles": np.asarray(design["poles"]).tolist(), "c": c.tolist(),
+            "hurwitz_source": "by construction (negative real poles) and checked by stjax.hurwitz_check"}
+
+
+def exo_certificate(design, L) -> dict:
+    """Per joint: the Hurwitz check of the surface (:func:`hurwitz_certificate`) and the library's ISTSMC condition
+    (:func:`stjax.st_stability_report`: for ``lam != -1/2`` only the unperturbed loop is certified -- finite-time
+    for any ``k1, k2 > 0`` -- and the super-twisting certificates do not apply)."""
     reps = [st_stability_report(float(design["k1"][j]), float(design["k2"][j]), float(L), float(design["lam"][j]))
             for j in range(2)]
     unp = [bool(r.condition("unperturbed_finite_time").holds) if not r.applicable else None for r in reps]
     return {
-        "hurwitz": bool(all(ok)), "hurwitz_per_joint": ok, "roots_per_joint": roots,
-        "poles": np.asarray(design["poles"]).tolist(), "c": c.tolist(),
-        "hurwitz_source": "by construction (negative real poles) and checked by stjax.hurwitz_check",
+        **hurwitz_certificate(design),
         "istsmc": {
             "condition": "unperturbed_finite_time (stjax.st_stability_report): k1 > 0 and k2 > 0; Lyapunov function "
                          "V = k2|s|^(2+2lam)/(2+2lam) + z^2/2, finite time for phi = 0 only",
@@ -119,17 +125,18 @@ def exo_certificate(design, L) -> dict:
     }
 
 
-def _case2_runs(plant, task, x0, designs, horizon, dt, Ts, transient_s):
+def _case2_runs(plant, task, x0, designs, horizon, dt, Ts, transient_s, build=None):
     """The paper's case 2 itself (gain 1.5 on joint 2 from 5.9 s, no other disturbance) for each design: the
-    summary metrics and the recorded trajectory (every 10 ms)."""
+    summary metrics and the recorded trajectory (every 10 ms). ``build(params, design)``: the controller (default
+    :func:`stjax.tune.exo.exo_controller`)."""
     from .. import ActuatorGainFault
 
     S = _setting()
     fault = ActuatorGainFault(joint=1, gain=S.FAULT_GAIN, t_start=S.T_FAULT)
     out, trajs = {}, {}
     for name, d in designs.items():
-        sol = simulate(plant, exo_controller(plant.params, d), task, fault, horizon=horizon, dt=dt, Ts=Ts, x0=x0,
-                       transient_s=transient_s, record_every=int(round(Ts / dt)))
+        sol = simulate(plant, (build or exo_controller)(plant.params, d), task, fault, horizon=horizon, dt=dt, Ts=Ts,
+                       x0=x0, transient_s=transient_s, record_every=int(round(Ts / dt)))
         met = {k: np.asarray(v).tolist() for k, v in sol.metrics.items()}
         out[name] = {"status": int(sol.status), **{k: met[k] for k in ("iae_integral", "max_abs_error_after_transient",
                                                                         "peak_torque", "chattering_index")}}

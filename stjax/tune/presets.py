@@ -1,6 +1,7 @@
 """Presets: the library's four canned tuning problems, and the one run behind ``stjax tune NAME``.
 
-``preset(name, config=None) -> TuningProblem`` for ``"arm-st"``, ``"arm-cst"``, ``"exo-istsmc"``, ``"arm-pdplus"``
+``preset(name, config=None) -> TuningProblem`` for ``"arm-st"``, ``"arm-cst"``, ``"exo-istsmc"``, ``"exo-ist"``,
+``"arm-pdplus"``
 (their certified parameterisations inside; ``config`` overrides the recipe's keys, the table of
 :data:`stjax.tune.cli.DEFAULTS`). Each preset registers itself (:func:`register_preset`) from the module that
 defines its problem, its reference designs and its report; :func:`run_preset` is the one run function that serves
@@ -28,7 +29,7 @@ __all__ = ["Preset", "register_preset", "preset", "PRESETS", "run_preset", "reso
 ESTIMATOR_METHOD = {"zo": "zo-adam", "pathwise": "pathwise", "mix": "mixed"}
 PRESETS: dict = {}
 # the modules whose import registers the presets (a new preset: one more module here, nothing else)
-_MODULES = ("stjax.tune.run", "stjax.tune.exo_run", "stjax.tune.pdplus_run")
+_MODULES = ("stjax.tune.run", "stjax.tune.exo_run", "stjax.tune.exo_ist_run", "stjax.tune.pdplus_run")
 
 
 @dataclasses.dataclass(frozen=True)
