@@ -86,20 +86,23 @@ def _pallas_jaxpr(j):
     return None
 
 
-def batch_arith_per_step(stjax, plant, ctrl, task, engine, sim_options, options, batch, kernel_only=False):
+def batch_arith_per_step(stjax, plant, ctrl, task, engine, sim_options, options, batch, kernel_only=False,
+                         family=cosine_family, both=False):
     """Arithmetic operations per realisation-step of ``stjax.simulate_batch(..., backend=engine,
     options=options)`` on the arm's loop, from its jaxpr (horizons of 10 and 20 steps); ``kernel_only``: of the
-    Pallas kernel's jaxpr alone (what runs per realisation; the set-up around it is excluded anyway)."""
+    Pallas kernel's jaxpr alone (what runs per realisation; the set-up around it is excluded anyway). ``family``:
+    the disturbance family (of the ``stjax`` package given); ``both``: ``(arithmetic, transcendental)``."""
     import jax
 
-    dist = jax.vmap(cosine_family)(jax.random.split(jax.random.PRNGKey(0), batch))
+    dist = jax.vmap(family)(jax.random.split(jax.random.PRNGKey(0), batch))
     sim = {k: v for k, v in sim_options.items() if k != "horizon"}
     counts = []
     for steps in (10, 20):
         cj = jax.make_jaxpr(lambda d: stjax.simulate_batch(plant, ctrl, task, d, backend=engine, options=options,
                                                            horizon=steps * 1e-3, **sim).metrics)(dist)
         counts.append(count_ops(_pallas_jaxpr(cj.jaxpr) if kernel_only else cj.jaxpr))
-    return (counts[1][0] - counts[0][0]) / (10 * batch)
+    per_step = [(counts[1][i] - counts[0][i]) / (10 * batch) for i in range(2)]
+    return per_step if both else per_step[0]
 
 
 def generic_flops(stjax, plant, ctrl, task, sim_options, batch):

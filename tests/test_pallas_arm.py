@@ -1,7 +1,7 @@
 """The whole-loop Pallas kernel (stjax.engines.gpu_kernel), run through Pallas's interpreter on the CPU, against the
 general engine vmap(simulate) and the XLA fast path; and its support checks and backend choice.
 
-On a GPU the same kernel is compiled by Triton; benchmarks/pallas_probe.py checks it there against the fast path
+On a GPU the same kernel is compiled by Triton; benchmarks/ab.py --bits compares it there with the fast path
 (results in benchmarks/results/). Kept short: 20 samples, 8-16 realisations, blocks of 8.
 """
 
