@@ -116,3 +116,20 @@ def test_forms_run_as_the_classes_do(loop):
                         for d, be in ((doubled, "fast"), (doubled, "generic"), (cls, "fast")))
     np.testing.assert_allclose(fast.final_state, gen.final_state, rtol=1e-12, atol=1e-14)
     assert np.abs(np.asarray(fast.final_state - plain.final_state)).max() > 1e-9
+
+
+class ScaledPhase(PhaseDisturbance):
+    """A form that computes with the fields (still a cosine)."""
+
+    def closed_form(self):
+        return CosineForm(0.5 * self.amplitude, 2.0, 0.5, 0.2, self.phase + 1.0)
+
+
+def test_monte_carlos_question_is_answered_for_shapes_only(loop):
+    """stjax.monte_carlo asks the engines about a disturbance of shapes only (jax.eval_shape of the family): a form
+    that computes with its fields answers there too (traced abstractly), and the kernel is chosen."""
+    from stjax import montecarlo as mc
+
+    plant, ctrl, task = loop
+    shapes = jax.eval_shape(lambda: ScaledPhase(jnp.full(4, 0.8), jnp.zeros(4)))
+    assert mc.resolve_backend(plant, ctrl, disturbance=shapes, prefer_kernel=True, horizon=0.01, dt=1e-3) == "pallas"

@@ -73,8 +73,9 @@ class FastOptions:
             dynamics in the program; compiles ~2x faster, as fast on CPU).
         materialize: cut XLA's fusion at the stages of the recursion (see ``_rigid_body._materialize``).
         sincos: ``"poly"`` (:func:`stjax.engines.poly_sincos`, vectorised, ~2 ulp) or ``"lib"``.
-        special_disturbance: a :class:`stjax.CosineStateDisturbance` by its formula over batch-minor arrays
-            (same expression and order) instead of by ``vmap``.
+        special_disturbance: a disturbance that states the cosine form (:meth:`stjax.Disturbance.closed_form`:
+            :class:`stjax.CosineStateDisturbance`) by the form's expression over batch-minor arrays (the class's
+            expression and order) instead of by ``vmap`` of its call.
         exponent: the powers' form (:class:`Exponent`); ``None``: from ``lam`` when the engine runs.
         fold: the arms' exact zeros and ones folded in: ``True`` (from the concrete values at the call), ``False``
             or a :func:`stjax.engines.fold_spec` computed beforehand (what :func:`stjax.monte_carlo` passes).

@@ -6,6 +6,7 @@ A "scalar" is a Python float (a structural constant, folded at trace time: exact
 
 from __future__ import annotations
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -171,11 +172,17 @@ def _sincos(t, mode):
 COSINE_FIELDS = CosineForm._fields
 
 
-def disturbance_form(disturbance):
-    """The closed form a disturbance states (``disturbance.closed_form()``: a :class:`ZeroForm` or a
-    :class:`CosineForm`), or ``None``."""
+def _closed_form(disturbance):
     own = getattr(disturbance, "closed_form", None)
-    form = own() if callable(own) else None
+    return own() if callable(own) else None
+
+
+def disturbance_form(disturbance, abstract=False):
+    """The closed form a disturbance states (``disturbance.closed_form()``: a :class:`ZeroForm` or a
+    :class:`CosineForm`), or ``None``. ``abstract``: traced abstractly (``equinox.filter_eval_shape``: which form,
+    not its values), so that it also answers for a disturbance of shapes only (what :func:`stjax.monte_carlo` asks
+    the engines about) whose form computes with its fields."""
+    form = eqx.filter_eval_shape(_closed_form, disturbance) if abstract else _closed_form(disturbance)
     return form if isinstance(form, (ZeroForm, CosineForm)) else None
 
 

@@ -66,7 +66,7 @@ def supported(problem: Problem) -> tuple[bool, str]:
     if problem.in_axes[0] is not None:
         return False, "the plant is batched (the kernel takes one plant for the whole batch)"
     d = problem.disturbance
-    if disturbance_form(d) is None:
+    if disturbance_form(d, abstract=True) is None:
         return False, (f"disturbance is {type(d).__name__}, which states no closed form the kernel evaluates "
                        "(closed_form(): a ZeroForm or a CosineForm)")
     return True, ""
