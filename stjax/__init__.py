@@ -77,10 +77,13 @@ from .disturbances import CosineStateDisturbance as CosineStateDisturbance
 from .disturbances import Disturbance as Disturbance
 from .disturbances import ExoDisturbance as ExoDisturbance
 from .disturbances import ExoDisturbanceTerms as ExoDisturbanceTerms
+from .disturbances import LoadPulse as LoadPulse
 from .disturbances import NoDisturbance as NoDisturbance
 from .disturbances import NoExoDisturbance as NoExoDisturbance
+from .disturbances import OVERLOAD_FAMILY as OVERLOAD_FAMILY
 from .disturbances import perturb_arm as perturb_arm
 from .disturbances import random_cosine_disturbance as random_cosine_disturbance
+from .disturbances import random_overload_disturbance as random_overload_disturbance
 from .disturbances import random_sum_of_sines as random_sum_of_sines
 from .disturbances import sample_initial_state as sample_initial_state
 from .disturbances import SumDisturbance as SumDisturbance

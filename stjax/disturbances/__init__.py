@@ -1,5 +1,5 @@
-"""Disturbances and uncertainty: one protocol (:mod:`.base`), the manipulator families (:mod:`.arm`) and the
-exoskeleton's (:mod:`.exo`)."""
+"""Disturbances and uncertainty: one protocol (:mod:`.base`), the manipulator families (:mod:`.arm`), temporary
+overloads (:mod:`.pulse`) and the exoskeleton's (:mod:`.exo`)."""
 
 from .arm import CosineStateDisturbance as CosineStateDisturbance
 from .arm import SumDisturbance as SumDisturbance
@@ -17,3 +17,6 @@ from .exo import CombinedExoDisturbance as CombinedExoDisturbance
 from .exo import ExoDisturbance as ExoDisturbance
 from .exo import NoExoDisturbance as NoExoDisturbance
 from .exo import SumOfSinesExoDisturbance as SumOfSinesExoDisturbance
+from .pulse import LoadPulse as LoadPulse
+from .pulse import OVERLOAD_FAMILY as OVERLOAD_FAMILY
+from .pulse import random_overload_disturbance as random_overload_disturbance
