@@ -46,6 +46,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..montecarlo import resolve_backend
 from .objective import ObjectiveWeights, crn_rollouts, objective_from_metrics
 
 __all__ = ["Objective", "TuningProblem", "BoxParameterisation", "Parameterisation"]
@@ -352,13 +353,34 @@ class TuningProblem:
         return bool(self.violation(self.parameterisation.from_raw(jnp.asarray(raw))) <= 0)
 
     # -- rollouts and objective (traced) ---------------------------------------------------------------------------
+    def tangent_backend(self, smooth_width=None) -> str:
+        """The engine of the rollouts the pathwise and mixed estimators differentiate (``smooth_width``: the law's
+        smoothing width, ``None`` for the exact law): the fastest engine that carries forward-mode tangents on this
+        back end and runs the law. On a GPU (or where the problem names ``backend="pallas"``) the whole-loop kernel,
+        whose ``custom_jvp`` runs a tangent kernel, where it applies; else the CPU fast path (plain JAX) where it
+        applies; else the general engine. A problem that names ``"fast"`` or ``"generic"`` keeps it. Forward mode
+        throughout: the kernel has no reverse mode, and on the fast path reverse mode measured slower to run and
+        ~5x slower to compile for the arm's 12 raw parameters (docs/tuning.md, "Which engine differentiates")."""
+        named = self.simulate_options.get("backend", "auto")
+        if named in ("fast", "generic"):
+            return named
+        sim = {k: v for k, v in self.simulate_options.items() if k != "backend"}
+        # Abstract values (shapes and types are what the engines' support checks read): nothing runs.
+        raws = jax.ShapeDtypeStruct((1,) + self.raw0.shape, self.raw0.dtype)
+        ctrl = jax.eval_shape(jax.vmap(lambda r: self.build(self.parameterisation.from_raw(r), smooth_width)), raws)
+        dist = jax.eval_shape(jax.vmap(self.family), jax.ShapeDtypeStruct((1, 2), jnp.uint32))  # one PRNG key
+        kernel = named == "pallas" or jax.default_backend() == "gpu"
+        return resolve_backend(self.plant, ctrl, "auto", disturbance=dist, in_axes=(None, 0, 0, None),
+                               prefer_kernel=kernel, horizon=self.horizon, dt=self.dt, **sim)
+
     def rollouts(self, raws, keys, *, horizon=None, smooth_width=None):
         """``(metrics, status)`` of the raw designs ``(m, P)`` on the realisations ``keys`` ``(n, 2)`` (common
-        random numbers), leading ``(m, n)``."""
+        random numbers), leading ``(m, n)``. With ``smooth_width`` (the estimators that differentiate them) on
+        :meth:`tangent_backend`'s engine."""
         designs = jax.vmap(self.parameterisation.from_raw)(raws)
         sim = dict(self.simulate_options)
         if smooth_width is not None:
-            sim["backend"] = "auto" if sim.get("backend", "auto") == "pallas" else sim.get("backend", "auto")
+            sim["backend"] = self.tangent_backend(smooth_width)
         return crn_rollouts(self.plant, self.task, designs, keys, lambda d: self.build(d, smooth_width),
                             self.family, horizon=self.horizon if horizon is None else horizon, dt=self.dt, **sim)
 
