@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 
+from .._precision import warn_if_below_resolution
 from . import cpu_fast, generic, gpu_kernel
 from ._fold import fold_spec as fold_spec
 from ._fold import same_arm as same_arm
@@ -104,4 +105,4 @@ def simulate_batch(plant, controller, task, disturbance=None, *, x0=None, in_axe
     engine = select_engine(problem, backend)
     if options is None or not isinstance(options, ENGINES[engine].OPTIONS):
         options = options_for(engine, controller, **kwargs)
-    return ENGINES[engine].run(problem, options)
+    return warn_if_below_resolution(ENGINES[engine].run(problem, options))  # float32 near its resolution

@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import engines
+from .._precision import warn_if_below_resolution
 from .._progress import Progress, progress_mode
 from ..metrics import summarize
 from ..simulate import Solution, default_initial_state
@@ -223,4 +224,4 @@ def monte_carlo(
     mem = None if compiled is None else compiled.memory_bytes
     record = RunRecord(n, chunk_size, n_chunks, tuple(todo), resolved, n_dev, out_dir, time.perf_counter() - t_start,
                        compile_s, mem, dict(xla_opts), timings)
-    return MonteCarloResult(metrics, status, fail_time, summary, record)
+    return warn_if_below_resolution(MonteCarloResult(metrics, status, fail_time, summary, record))
