@@ -360,7 +360,7 @@ class TuningProblem:
         whose ``custom_jvp`` runs a tangent kernel, where it applies; else the CPU fast path (plain JAX) where it
         applies; else the general engine. A problem that names ``"fast"`` or ``"generic"`` keeps it. Forward mode
         throughout: the kernel has no reverse mode, and on the fast path reverse mode measured slower to run and
-        ~5x slower to compile for the arm's 12 raw parameters (docs/tuning.md, "Which engine differentiates")."""
+        6x slower to compile for the arm's 12 raw parameters (docs/tuning.md, "Which engine differentiates")."""
         named = self.simulate_options.get("backend", "auto")
         if named in ("fast", "generic"):
             return named

@@ -7,7 +7,9 @@ Methods (``tune(problem, method=...)``):
   Adam (cosine-decayed step from ``learning_rate`` to ``lr_final``) in raw coordinates;
 * ``"pathwise"`` — the per-realisation forward-mode Jacobian of the law smoothed with an annealed width
   (``width0`` to ``width1``; the exact law when the controller takes no ``smooth_width``), rows aggregated robustly
-  (:func:`stjax.tune.estimators.robust_rows`), with Adam;
+  (:func:`stjax.tune.estimators.robust_rows`), with Adam; its rollouts run on
+  :meth:`~stjax.tune.TuningProblem.tangent_backend`'s engine (the GPU kernel's tangent kernel on a GPU, the CPU fast
+  path on a CPU);
 * ``"mixed"`` — the per-coordinate inverse-variance combination of the two;
 * ``"cma-es"`` — pycma's CMA-ES (Hansen), the whole population in one call per generation (``iterations``
   generations of ``popsize`` designs, default ``2 n_pairs + 1``: the executable the gradient methods compiled);
