@@ -170,6 +170,7 @@ from .stability import sampled_pd_check as sampled_pd_check
 from .stability import SampledLoopReport as SampledLoopReport
 from .stability import seeber_horn_2017 as seeber_horn_2017
 from .stability.implicit import implicit_st_accuracy as implicit_st_accuracy
+from .stability.implicit import implicit_st_perturbation as implicit_st_perturbation
 from .stability.implicit import SEEBER_ANDRITSCH_2025 as SEEBER_ANDRITSCH_2025
 from .stability.implicit import seeber_andritsch_2025_implicit as seeber_andritsch_2025_implicit
 from .stability import simulate_canonical_st as simulate_canonical_st
