@@ -118,8 +118,9 @@ def _bits(st, loop, on_gpu, options, steps=20):
 
 
 def _hlo(st, loop, engine, options, on_gpu, steps=20):
-    """The engine's optimised program on the fixed batch of :func:`_bits` (XLA's HLO text without its metadata, which
-    names source files and lines): its SHA-256 and length. Equal digests: the same compiled program."""
+    """The engine's optimised program on the fixed batch of :func:`_bits` (XLA's HLO text without its debug
+    information, which names source files, functions and lines): its SHA-256 and length. Equal digests: the same
+    compiled program."""
     import hashlib
 
     import jax
@@ -135,7 +136,10 @@ def _hlo(st, loop, engine, options, on_gpu, steps=20):
                                  horizon=steps * 1e-3, dt=1e-3, **{**options, **extra}).final_state
 
     text = jax.jit(run).lower(keys).compile().as_text()
-    text = re.sub(r", metadata=\{[^}]*\}", "", text)
+    # Debug information only: each instruction's metadata and stack frame, and the tables of source files, functions,
+    # locations and frames (numbered lines) before the first computation.
+    text = re.sub(r", metadata=\{[^}]*\}|, stack_frame_id=\d+", "", text)
+    text = "\n".join(line for line in text.splitlines() if not re.match(r"\d+ ", line))
     return dict(sha256=hashlib.sha256(text.encode()).hexdigest(), chars=len(text))
 
 

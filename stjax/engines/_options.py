@@ -123,8 +123,8 @@ class Problem(eqx.Module):
 
     ``plant``, ``controller``, ``disturbance`` and ``x0`` carry a leading batch axis where their entry of
     ``in_axes`` is 0 (``x0=None``: on the reference, moving with it); ``config`` is :func:`stjax.simulate`'s
-    validated static configuration; ``noise_std``, ``key`` and ``check`` are the general engine's (measurement
-    noise, controller checks)."""
+    validated static configuration; ``noise_std`` and ``key`` are the general engine's (measurement noise);
+    ``check``: every engine calls the controller's ``validate`` (``False``: none does)."""
 
     plant: Any
     controller: Any
