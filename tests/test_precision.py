@@ -47,25 +47,27 @@ def test_warns_once_for_float32_near_resolution_only(fresh):
 
 @pytest.mark.slow  # two compilations of the fast path (float32 and float64)
 def test_float32_run_of_a_tuned_design_warns_once(fresh, arm):
-    """The tuned arm-st design of the library's default run (its errors settle at ~1e-6 rad within 0.1 s): its
-    float32 batch warns, once; the float64 batch does not."""
+    """The tuned arm-st design of the library's default run (its float64 error after 0.1 s is below the threshold,
+    checked): its float32 batch warns, once; the float64 batch does not."""
     k = dict(k1=jnp.asarray([27.64, 80.22, 106.46, 121.80]), k2=jnp.asarray([276.7, 2327.2, 4353.7, 5711.2]),
              slope=jnp.asarray([432.2, 481.3, 539.6, 540.8]))
     plant, task = stjax.ManipulatorPlant(arm, tau_max=jnp.full(4, 2.5)), stjax.arm_paper_task(arm)
     dist = jax.vmap(lambda key: stjax.random_phase_disturbance(key, 4))(jax.random.split(jax.random.PRNGKey(0), 4))
+    x_ref = stjax.montecarlo.default_initial_state(plant, task)
 
     def run(dtype):
         cast = lambda t: jax.tree_util.tree_map(  # noqa: E731
             lambda a: a.astype(dtype) if jnp.issubdtype(jnp.asarray(a).dtype, jnp.floating) else a, t)
-        p, c, t, d = cast((plant, stjax.arm_super_twisting(arm, **k), task, dist))
-        return stjax.simulate_batch(p, c, t, d, horizon=0.2, dt=1e-3, transient_s=0.1, backend="fast")
+        # x0 too: without one the engines compute in the default float type (float64 here)
+        p, c, t, d, x0 = cast((plant, stjax.arm_super_twisting(arm, **k), task, dist, x_ref))
+        return stjax.simulate_batch(p, c, t, d, x0=x0, horizon=0.2, dt=1e-3, transient_s=0.1, backend="fast")
 
     with warnings.catch_warnings():
         warnings.simplefilter("error", PrecisionWarning)
         sol64 = run(jnp.float64)
     assert _precision.late_error_level(sol64.metrics, sol64.status) < RESOLUTION_FACTOR * EPS32
     with pytest.warns(PrecisionWarning):
-        run(jnp.float32)
+        assert run(jnp.float32).metrics["iae_integral"].dtype == jnp.float32
     with warnings.catch_warnings():
         warnings.simplefilter("error", PrecisionWarning)
         run(jnp.float32)
