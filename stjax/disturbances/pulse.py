@@ -21,10 +21,9 @@ super-twisting convergence is global: from whatever state the window leaves, it 
 
 The keyed family :func:`random_overload_disturbance` draws the joint, the sign, the excess, the start and the
 duration from the key, on top of the arm paper's random-phase disturbance (phase and amplitude per joint, the
-paper's frequency and state coupling). The pulse alone exceeds the actuator limit on its
-plateau, ``|amplitude_j| = tau_max + excess``: the actuator cannot cover it unless the base disturbance and the
-torque the task itself needs (gravity, inertia) push back by more than ``excess`` on that joint, which on the arm is
-possible only on joints 2-4 with the pulse against their gravity torque and the base disturbance at its most.
+paper's frequency and state coupling). The pulse alone exceeds the actuator limit on its plateau,
+``|amplitude_j| = tau_max + excess``: the actuator cannot cover it unless the base disturbance (up to 0.8 N m) and
+the torque the task itself needs (gravity on the arm's joints 2-4) push back by more than ``excess`` on that joint.
 """
 
 from __future__ import annotations
