@@ -6,8 +6,10 @@ spread across realisations against the explicit law's (exact and smoothed), and 
     python tuning/implicit_gradients.py --part tune --out results/tuning/implicit_gradients
     python tuning/implicit_gradients.py --part plot --out results/tuning/implicit_gradients
 
-``grad`` (``gradients.json``): for three designs -- the paper's gains (63, 1980, 2.9), the arm-ist design tuned at
-the recipe's chattering weight (0.02) and a mid-front one (0.32), both from the front JSON -- the tuning objective
+``grad`` (``gradients.json``): for four designs -- the paper's gains (63, 1980, 2.9), the tuner's start (the hand-grid
+point m = 2, slope 20), the arm-ist design tuned at
+the recipe's chattering weight (0.02) and a mid-front one (0.32), both from the front JSON, and for the explicit law
+also its own tuned design (w = 0.02 of the same front) -- the tuning objective
 ``J = log(aggregate(track)) + mean(cost)`` (the tuner's formula, the tracking-loss indicator left out as for every
 pathwise estimate: it has no derivative) on the first ``--batch`` realisations of the held-out family (key 1000,
 ``fold_in(key, i)`` as :func:`stjax.tune.evaluate` draws them) over ``--horizon`` seconds, differentiated in the log
@@ -106,6 +108,8 @@ def _stats(rows, fd):
     B = rows.shape[0]
     finite = np.all(np.isfinite(rows), 1)
     r = rows[finite]
+    if len(r) < 2:  # the loop diverged on (almost) every realisation: no gradient to speak of
+        return {"B": int(B), "nonfinite_rows": int(B - finite.sum()), "diverged": True}
     g = r.mean(0)
     se = r.std(0, ddof=1) / np.sqrt(len(r))
     rel = se / np.maximum(np.abs(g), 1e-300)
@@ -126,8 +130,8 @@ def _stats(rows, fd):
     return out
 
 
-def _front_design(front, w):
-    for p in front["front"]["implicit"]:
+def _front_design(front, w, law="implicit"):
+    for p in front["front"][law]:
         if p["w_chattering"] == w:
             return {k: np.asarray(v, np.float64) for k, v in p["gains"].items()}
     return None
@@ -148,20 +152,36 @@ def part_grad(args, out):
     fds = {law: _fd_function(probs[law], P) for law in LAWS}
     pw = {law: jax.jit(lambda r, k, law=law: pathwise_objective_grad(probs[law], r, k, None)) for law in LAWS}
     pws = jax.jit(lambda r, k, w: pathwise_objective_grad(probs["explicit"], r, k, w))
-    wanted = [("paper", None), ("tuned_w0.02", 0.02), ("mid_front_w0.32", 0.32)]
-    for name, w in wanted:
+    # (name, the front and weight it comes from (None: the paper's gains), the laws it is differentiated under): the
+    # implicit designs under both laws, and the explicit law's own tuned design (an implicit design can sit outside
+    # what the explicit loop tolerates: the implicit w = 0.02 design's slopes make it diverge)
+    wanted = [("paper", None, None, tuple(LAWS)), ("start", "start", None, tuple(LAWS)),
+              ("tuned_w0.02", "implicit", 0.02, tuple(LAWS)),
+              ("mid_front_w0.32", "implicit", 0.32, tuple(LAWS)), ("explicit_tuned_w0.02", "explicit", 0.02,
+                                                                   ("explicit",))]
+    for name, src, w, laws in wanted:
         if name in res["designs"] and res["designs"][name].get("done"):
             continue
-        design = paper_design() if w is None else None
+        design = None
+        if src is None:
+            design = paper_design()
+        elif src == "start":  # the tuner's start: the hand-grid point (init_margin 2, init_slope 20) of the presets
+            base = st.preset("arm-ist")
+            design = base.params(base.raw0)
         while design is None:  # the front run may still be training this point
             front = json.loads(Path(args.front).read_text())
-            design = _front_design(front, w)
+            design = _front_design(front, w, src)
             if design is None:
-                print(f"waiting for the implicit w = {w} design in {args.front}", flush=True)
+                print(f"waiting for the {src} w = {w} design in {args.front}", flush=True)
                 time.sleep(60)
         raw = probs["implicit"].to_raw(design)
-        d = {"gains": {k: np.asarray(v, np.float64).tolist() for k, v in design.items()}, "raw": np.asarray(raw).tolist()}
-        for law in LAWS:
+        d = res["designs"].get(name) or {}
+        d.update(gains={k: np.asarray(v, np.float64).tolist() for k, v in design.items()}, raw=np.asarray(raw).tolist(),
+                 source={None: "the paper", "start": "the presets' start (hand grid m = 2, slope 20)"}.get(
+                     src, f"{args.front}, {src} w = {w}"))
+        for law in laws:
+            if law in d:  # finished in an earlier run
+                continue
             t0 = time.perf_counter()
             fdv, f0 = jax.block_until_ready(fds[law](raw, keys))
             t_fd = time.perf_counter() - t0
@@ -177,9 +197,10 @@ def part_grad(args, out):
                     e[f"smoothed_{wd:g}"] = _stats(info_s["rows"], fdv) | {
                         "wall_s": time.perf_counter() - t0, "smoothed_objective": float(info_s["objective"])}
             d[law] = e
-            print(f"{name} {law}: J {f0:.4f}; exact pathwise: cos with FD "
-                  f"{[round(v['cos'], 4) for v in e['exact']['vs_fd']]}, median SNR {e['exact']['snr_median']:.3g} "
-                  f"(FD {t_fd:.0f} s, pathwise {t_pw:.0f} s)", flush=True)
+            ex = e["exact"]
+            print(f"{name} {law}: J {f0:.4f}; exact pathwise: "
+                  + ("diverged" if ex.get("diverged") else f"cos with FD {[round(v['cos'], 4) for v in ex['vs_fd']]}, "
+                     f"median SNR {ex['snr_median']:.3g}") + f" (FD {t_fd:.0f} s, pathwise {t_pw:.0f} s)", flush=True)
             res["designs"][name] = d
             _save(path, res)
         d["done"] = True
