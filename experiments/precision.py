@@ -12,7 +12,7 @@ dt = 1 ms, RK4. Designs (``--designs``):
 * ``tuned-st``: the tuned plain super-twisting design of the library's default ``stjax tune arm-st``
   (``results/tuning/arm_st_library_cpu/cold_tuned.json``);
 * ``tuned-ist``: the tuned implicit super-twisting design (``results/tuning/implicit_vs_explicit_full``, the
-  implicit front's point, trained like the default recipe), built for Ts = dt.
+  implicit front's point at chattering weight 0.005, trained like the default recipe), built for Ts = dt.
 
 Families (``--families``; each design on the ones listed in ``PAIRS``):
 
@@ -45,6 +45,7 @@ import stjax
 ROOT = Path(__file__).resolve().parents[1]
 TUNED_ST = ROOT / "results/tuning/arm_st_library_cpu/cold_tuned.json"
 TUNED_IST = ROOT / "results/tuning/implicit_vs_explicit_full/implicit_vs_explicit.json"
+IST_WEIGHT = 0.005  # the implicit front's point measured in results/precision/
 PAIRS = {"paper": ("paper", "random-phase", "random"), "tuned-st": ("paper", "random-phase"),
          "tuned-ist": ("paper", "random-phase")}
 EPS32 = float(np.finfo(np.float32).eps)
@@ -66,9 +67,9 @@ def _design(name, arm, dt):
     elif name == "tuned-st":
         g = {**json.loads(TUNED_ST.read_text())["gains"], "source": str(TUNED_ST.relative_to(ROOT))}
     elif name == "tuned-ist":
-        front = json.loads(TUNED_IST.read_text())["front"]["implicit"]
-        g = {**front[0]["gains"], "source": f"{TUNED_IST.relative_to(ROOT)} (front.implicit, w_chattering "
-                                             f"{front[0]['w_chattering']})"}
+        point = next(p for p in json.loads(TUNED_IST.read_text())["front"]["implicit"]
+                     if p["w_chattering"] == IST_WEIGHT)
+        g = {**point["gains"], "source": f"{TUNED_IST.relative_to(ROOT)} (front.implicit, w_chattering {IST_WEIGHT})"}
     else:
         raise ValueError(f"unknown design {name!r}; one of {sorted(PAIRS)}")
     k = {"k1": jnp.asarray(g["k1"]), "k2": jnp.asarray(g["k2"]), "slope": jnp.asarray(g["surface_slope"])}
