@@ -1,7 +1,7 @@
 """float32 against float64: how much the metrics of the arm's sliding-mode loop move with the precision, per engine.
 
     python -m experiments.precision --out results/precision [--n 64] [--horizon 10] [--engines generic,fast]
-    python3 -m experiments.precision --out results/precision_gpu --engines pallas,fast,generic --n 4096  # on a GPU
+    python3 -m experiments.precision --out results/precision/gpu --n 4096 --engines pallas,fast  # on a GPU
 
 The same realisations are simulated twice per engine (``--engines``: ``generic``, ``fast``, ``pallas``), once with
 every input and the whole computation in float64 and once in float32 (plant, controller, task, disturbances and
