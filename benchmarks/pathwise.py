@@ -93,8 +93,8 @@ def main(argv=None):
             fn = jax.jit(lambda r, k, w, prob=prob: pathwise_objective_grad(prob, r, k, w)[0])
         t0 = time.perf_counter()
         g = np.asarray(jax.block_until_ready(fn(base.raw0, keys, width)))
-        rec = {"variant": name, "batch": a.batch, "horizon_s": a.horizon, "compile_and_first_s": time.perf_counter() - t0,
-               "times_s": [], "load_avg_at_compile": machine.load()}
+        rec = {"variant": name, "batch": a.batch, "horizon_s": a.horizon,
+               "compile_and_first_s": time.perf_counter() - t0, "times_s": [], "load_avg_at_compile": machine.load()}
         if first is None:
             first = g
         rec["max_rel_vs_first"] = float(np.max(np.abs(g - first)) / np.max(np.abs(first)))

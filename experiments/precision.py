@@ -134,7 +134,8 @@ def levels(sol) -> dict:
     return {"iae_mean": float(np.asarray(sol.metrics["iae_integral"], np.float64)[ok].sum(-1).mean()),
             "late_error_median_rad": med, "late_error_max_rad": float(late.max()) if late.size else float("nan"),
             "q_scale_rad": q_scale, "late_error_over_eps32_q": med / (EPS32 * q_scale),
-            "late_error_over_eps32": med / EPS32, "n_failed": int(np.sum(~ok)), "n_lost_tracking": int(np.sum(np.asarray(sol.status) == stjax.Status.LOST_TRACKING.value))}
+            "late_error_over_eps32": med / EPS32, "n_failed": int(np.sum(~ok)),
+            "n_lost_tracking": int(np.sum(np.asarray(sol.status) == stjax.Status.LOST_TRACKING.value))}
 
 
 def run(out, n=64, horizon=10.0, transient=5.0, engines=("generic", "fast"), designs=tuple(PAIRS),
