@@ -56,8 +56,8 @@ def warn_if_below_resolution(result):
     late = metrics.get("max_abs_error_after_transient") if isinstance(metrics, dict) else None
     if late is None or isinstance(late, jax.core.Tracer) or isinstance(result.status, jax.core.Tracer):
         return result
-    if np.dtype(late.dtype) != np.float32 or np.ndim(late) == 0:
-        return result
+    if np.dtype(late.dtype) != np.float32 or np.ndim(late) == 0 or not getattr(late, "is_fully_addressable", True):
+        return result  # float64, one realisation, or an array spread over hosts (not readable here)
     level = late_error_level(metrics, result.status)
     if level < RESOLUTION_FACTOR * EPS32:
         _once["warned"] = True
