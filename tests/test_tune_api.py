@@ -2,7 +2,7 @@
 the parameterisation and constraint, checkpoints (resume exact, another run refused), devices, and bad input.
 
 Sizes are tiny (3 designs x 2 realisations x 30 ms) so that each compiled function is shared by the methods: the
-gradient methods, CMA-ES at popsize 3 and random search with one round of 3 all use one executable."""
+gradient methods, CMA-ES at popsize 3 and random search in rounds of 3 all use one executable."""
 
 import json
 
@@ -44,8 +44,7 @@ OPTS = {"zo-adam": dict(n_pairs=1), "mixed": dict(n_pairs=1), "pathwise": dict()
 def results(prob):
     out = {}
     for m in st.METHODS:
-        kw = dict(KW, iterations=1) if m == "random" else KW
-        out[m] = st.tune(prob, method=m, **kw, **OPTS[m])
+        out[m] = st.tune(prob, method=m, **KW, **OPTS[m])
     return out
 
 
@@ -64,12 +63,31 @@ def test_every_method_tunes_a_custom_problem(results, prob, method):
 
 
 def test_methods_share_one_compiled_objective(results):
-    """zo-adam compiled the objective of 3 designs x 2 realisations; CMA-ES (popsize 3), random search (1 round
+    """zo-adam compiled the objective of 3 designs x 2 realisations; CMA-ES (popsize 3), random search (2 rounds
     of 3) and mixed reused it, so none of them compiled an objective of its own."""
     assert results["zo-adam"].timings["zo-adam"]["n_compilations"] == 1
     for m in ("cma-es", "random"):
         assert results[m].timings.get(m, {}).get("n_compilations", 0) == 0, m
     assert results["mixed"].timings["mixed"]["n_compilations"] == 0  # the pathwise rows were compiled by pathwise
+
+
+def test_random_search_is_the_best_of_its_candidates(prob, results):
+    """Random search's rounds against its candidates redrawn here (the same draws: uniform in the box of half-width
+    `radius` around the start, key fold_in(key, round)) and evaluated by the problem's shared executable on its one
+    batch: its result is their argmin and its objective their minimum."""
+    from stjax.tune.engine import batch_keys
+    from stjax.tune.tuner import _objective_caller, _Timings
+
+    r, key, radius = results["random"], KW["key"], 1.5  # the default radius
+    raw0 = prob.raw0
+    xs = [raw0[None] + jax.random.uniform(jax.random.fold_in(key, i), (3, raw0.size), raw0.dtype, -radius, radius)
+          for i in range(KW["iterations"])]
+    obj = _objective_caller(prob, 3, B, jax.devices()[:1], _Timings(), "check")
+    f = np.concatenate([np.asarray(obj(x, batch_keys(key, 0, B))[0]) for x in xs])
+    assert len(r.history) == KW["iterations"] and r.rollouts == f.size * B
+    np.testing.assert_allclose(r.objective, f.min(), rtol=1e-12)
+    np.testing.assert_allclose(r.history[0]["best"], f[:3].min(), rtol=1e-12)
+    np.testing.assert_allclose(r.history[-1]["raw"], np.concatenate(xs)[int(np.argmin(f))], rtol=1e-12)
 
 
 def test_objective_is_the_formula_with_the_constraint_penalty(prob):

@@ -14,7 +14,7 @@ Methods (``tune(problem, method=...)``):
 * ``"cma-es"`` — pycma's CMA-ES (Hansen), the whole population in one call per generation (``iterations``
   generations of ``popsize`` designs, default ``2 n_pairs + 1``: the executable the gradient methods compiled);
 * ``"random"`` — uniform random search in a box of half-width ``radius`` (raw coordinates) around the start:
-  ``iterations x popsize`` candidates, all in one call, on one batch.
+  ``iterations`` rounds of ``popsize`` candidates on one batch, a call per round (the same executable again).
 
 The batch of iteration ``i`` is drawn from ``fold_in(key, i // refresh)`` (common random numbers across ``refresh``
 iterations; ``docs/tuning.md`` says why) and the directions from ``fold_in(fold_in(key, 2^30), i)``: nothing depends
@@ -514,26 +514,30 @@ def _cma_loop(problem, iterations, batch, key, opts, raw0, devs, timings, ckpt, 
 
 
 def _random_once(problem, iterations, batch, key, opts, raw0, devs, timings, progress, label, phase):
+    """Rounds of ``popsize`` candidates, all on the same realisations (one batch of keys), each round one call of the
+    objective's executable of shape ``(popsize, P)``: the one the gradient methods and CMA-ES use at that population
+    (2 n_pairs + 1 in the presets), so random search compiles nothing of its own."""
     pop, radius = int(opts["popsize"]), float(opts["radius"])
     P = raw0.shape[0]
-    u = jnp.concatenate([jax.random.uniform(jax.random.fold_in(key, i), (pop, P), raw0.dtype, -radius, radius)
-                         for i in range(iterations)])
-    xs = raw0[None] + u
     keys = batch_keys(key, 0, batch)
-    t0 = time.perf_counter()
-    if progress not in (False, "none"):
-        print(f"{label}: {iterations * pop} candidates x {batch} realisations in one call", flush=True)
-    f, _ = _objective_caller(problem, iterations * pop, batch, devs, timings, phase)(xs, keys)
-    f = np.asarray(f)
-    wall = time.perf_counter() - t0
-    hist, best, best_i = [], np.inf, 0
+    obj_f = _objective_caller(problem, pop, batch, devs, timings, phase)
+    bar = _progress(progress, iterations, label)
+    hist, best, best_x = [], np.inf, raw0
     for i in range(iterations):
-        j = i * pop + int(np.argmin(f[i * pop:(i + 1) * pop]))
+        t0 = time.perf_counter()
+        xs = raw0[None] + jax.random.uniform(jax.random.fold_in(key, i), (pop, P), raw0.dtype, -radius, radius)
+        f = np.asarray(obj_f(xs, keys)[0])
+        j = int(np.argmin(f))
         if f[j] < best:
-            best, best_i = float(f[j]), j
+            best, best_x = float(f[j]), xs[j]
         hist.append({"round": i + 1, "iteration": i, "best": best, "objective": best, "rollouts": (i + 1) * pop * batch,
-                     "wall_s": wall / iterations, "raw": np.asarray(xs[best_i], np.float64).tolist()})
-    return xs[best_i], best, hist, iterations * pop * batch, 0
+                     "wall_s": time.perf_counter() - t0, "raw": np.asarray(best_x, np.float64).tolist()})
+        if bar is not None:
+            bar.set_postfix(best=f"{best:.4g}")
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    return best_x, best, hist, iterations * pop * batch, 0
 
 
 # -- evaluate ---------------------------------------------------------------------------------------------------------
