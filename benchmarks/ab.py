@@ -140,7 +140,13 @@ def _hlo(st, loop, engine, options, on_gpu, steps=20):
     # locations and frames (numbered lines) before the first computation.
     text = re.sub(r", metadata=\{[^}]*\}|, stack_frame_id=\d+", "", text)
     text = "\n".join(line for line in text.splitlines() if not re.match(r"\d+ ", line))
-    return dict(sha256=hashlib.sha256(text.encode()).hexdigest(), chars=len(text))
+    ops = {op: len(re.findall(rf"= \S+ {op}\(", text)) for op in _HLO_OPS}
+    return dict(sha256=hashlib.sha256(text.encode()).hexdigest(), chars=len(text), instructions=ops)
+
+
+# The instructions --hlo counts in the optimised program (fusion calls, element-wise and data-movement operations).
+_HLO_OPS = ("fusion", "multiply", "add", "subtract", "divide", "sqrt", "rsqrt", "compare", "select", "copy",
+            "dynamic-slice", "dynamic-update-slice", "conditional")
 
 
 def _opcount(st, loop):
@@ -176,7 +182,7 @@ def main(argv=None):
     ap.add_argument("--horizon", type=float, default=0.5, help="seconds (RK4 steps of 1 ms)")
     ap.add_argument("--chunk", type=int, default=1024, help="chunk_size of monte_carlo (0: its own choice)")
     ap.add_argument("--devices", type=int, default=2, help="forced XLA host devices on a CPU (one per core)")
-    ap.add_argument("--reps", type=int, default=8, help="timed calls per arm")
+    ap.add_argument("--reps", type=int, default=8, help="timed calls per arm (0: none)")
     ap.add_argument("--bits", action="store_true", help="bit-identity of every engine against arm 0")
     ap.add_argument("--opcount", action="store_true", help="operations per realisation-step of kernel and fast path")
     ap.add_argument("--hlo", action="store_true", help="digest of the engine's optimised program per arm")
@@ -224,11 +230,13 @@ def main(argv=None):
             return st.monte_carlo(plant, ctrl, task, family, a.n, jax.random.PRNGKey(0), horizon=a.horizon, dt=1e-3,
                                   progress=False, backend=a.engine, **extra, **options)
 
+        calls.append(call)
+        if not a.reps:  # no timing: only --bits / --opcount / --hlo
+            continue
         t0 = time.perf_counter()
         r = call()  # compiles
         arm["first_s"] = time.perf_counter() - t0
         arm["iae_mean"] = np.asarray(r.summary["metrics"]["iae_integral"]["mean"]).tolist()
-        calls.append(call)
         print(f"arm {arm['label']}: first call {arm['first_s']:.1f} s, mean IAE {arm['iae_mean']}", flush=True)
     times = [[] for _ in arms]
     loads = []
@@ -242,7 +250,7 @@ def main(argv=None):
                                                              for i in range(len(arms))), flush=True)
     record["loads"] = loads
     record["results"] = []
-    for i, arm in enumerate(arms):
+    for i, arm in enumerate(arms if a.reps else []):
         res = dict(label=arm["label"], first_call_s=arm["first_s"], run_s=times[i], min_s=min(times[i]),
                    median_s=_spread(times[i])["median"], iae_mean=arm["iae_mean"],
                    iae_mean_equal_to_arm0=arm["iae_mean"] == arms[0]["iae_mean"],
