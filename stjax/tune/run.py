@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..engines import Exponent
 from ..stability import conditioned_st_condition
 from ..stability.implicit import implicit_st_accuracy, seeber_andritsch_2025_implicit
 from ..plants.base import ManipulatorPlant
@@ -68,6 +69,14 @@ def _train_backend(kind):
     """The forward engine of the training rollouts: the whole-loop GPU kernel on a GPU for the plain law (the
     zeroth-order estimator and the baselines need forward rollouts only), else the default."""
     return "pallas" if kind == "st" and jax.default_backend() == "gpu" else "auto"
+
+
+def _train_exponent(kind):
+    """The plain law's exponent is -1/2 in every design (``arm_super_twisting`` fixes it), but the tuner's designs
+    are built under ``vmap`` and so hand the engines a traced exponent, which the fast path and the kernel then
+    compile both ways (``Exponent.RUNTIME``; on an H100 the training kernel's compile took 83 s, 39 s with the
+    exponent vouched for). Vouched for here; the values are the same (RUNTIME takes the -1/2 branch)."""
+    return Exponent.CLASSIC if kind == "st" else None
 
 
 def _lst(d):
@@ -123,6 +132,7 @@ def arm_problem(cfg: dict, kind: str = "st") -> TuningProblem:
     prob = TuningProblem(plant, task, family_fn(plant.n_dof), controller, param.from_raw(raw0), horizon=h,
                          dt=float(cfg["dt"]), objective=Objective.from_weights(weights_of(cfg)), parameterisation=param,
                          name=f"arm-{kind}", transient_s=min(5.0, h / 2), backend=_train_backend(kind),
+                         exponent=_train_exponent(kind),
                          info={"L": L, "fam": fam, "margin": margin, "need": need, "kind": kind,
                                "cache_key": cache_key(f"arm-{kind}", cfg, _train_backend(kind)),
                                "design_log": design_log})
