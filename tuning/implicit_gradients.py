@@ -323,6 +323,11 @@ def summarise_tune(res):
 NAMES = [f"{q}{j}" for q in ("k1_", "k2_", "slope_") for j in range(1, 5)]
 
 
+def _diverged(stats):
+    """Whether the rows say the loop diverged (all or almost all rows non-finite, or the finite ones overflowing)."""
+    return bool(stats.get("diverged")) or not np.isfinite(stats.get("norm", np.inf))
+
+
 def plot(out):
     import matplotlib
 
@@ -341,9 +346,12 @@ def plot(out):
                                      ("explicit", "exact", "C0", "explicit, exact"),
                                      ("explicit", "smoothed_0.05", "C2", "explicit, smoothed 0.05"),
                                      ("explicit", "smoothed_0.005", "C1", "explicit, smoothed 0.005")):
-                if law in d and key in d[law]:
+                if law in d and "vs_fd" in d[law].get(key, {}) and not _diverged(d[law][key]):
                     v = d[law][key]["vs_fd"]
                     ax.plot([x["h"] for x in v], [x["cos"] for x in v], "o-", color=c, label=lab)
+            if "explicit" in d and _diverged(d["explicit"]["exact"]):
+                ax.annotate("explicit law at these gains: the loop diverges", (0.05, 0.05), xycoords="axes fraction",
+                            fontsize=7, color="C0")
             ax.set_xscale("log")
             ax.set_ylim(-1.05, 1.05)
             ax.set_xlabel("central-difference step h (log gains)")
@@ -356,7 +364,7 @@ def plot(out):
             for k, (law, key, c, lab) in enumerate((("implicit", "exact", "C3", "implicit, exact"),
                                                     ("explicit", "exact", "C0", "explicit, exact"),
                                                     ("explicit", "smoothed_0.005", "C1", "explicit, smoothed 0.005"))):
-                if law in d and key in d[law]:
+                if law in d and "snr" in d[law].get(key, {}) and not _diverged(d[law][key]):
                     ax.bar(x + 0.27 * (k - 1), np.maximum(d[law][key]["snr"], 1e-3), 0.27, color=c, label=lab)
             ax.set_yscale("log")
             ax.axhline(1, color="k", lw=0.6, ls=":")
