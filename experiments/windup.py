@@ -141,6 +141,14 @@ def summarise(m: dict, status) -> dict:
         q = lambda p: float(np.quantile(v, p, method="inverted_cdf"))  # noqa: E731  (an order statistic: inf-safe)
         s[k] = {"mean": float(fin.mean()) if fin.size else None, "q50": q(0.5), "q95": q(0.95), "max": float(v.max()),
                 "n_inf": int((~np.isfinite(v)).sum())}
+    # The realisations whose pulse the actuator could not cover (a saturated command in at least half the window's
+    # samples); in the others the base disturbance and the task's own torque pushed back by more than the excess.
+    over = ok & (np.asarray(m["saturated_during"], float) >= 0.5)
+    rec = np.asarray(m["recovery"], float)[over]
+    s["overloaded"] = {"n": int(over.sum()), "lost_rate": float(np.mean(np.asarray(m["lost"], bool)[over])),
+                       "recovery_q50": float(np.quantile(rec, 0.5, method="inverted_cdf")) if rec.size else None,
+                       "peak_after_q50": float(np.quantile(np.asarray(m["peak_after"], float)[over], 0.5,
+                                                           method="inverted_cdf")) if rec.size else None}
     return s
 
 
@@ -354,14 +362,19 @@ def main(argv=None):
 
 
 def _figure_index(results, lim):
-    """The realisation whose plain-law recovery (tuned gains at ``lim``) is the median among those where both the
-    plain and the conditioned law ran: a typical case, not a chosen extreme."""
-    st = results["configs"].get(f"{lim:g} N m/tuned/st")
-    if st is None:
+    """A typical comparison, not a chosen extreme: among the realisations at the tuned gains at ``lim`` that the
+    actuator could not cover (saturated in at least half the window) and that both the plain and the conditioned law
+    recovered from, the one with the median difference of their recovery times."""
+    st, cst = (results["configs"].get(f"{lim:g} N m/tuned/{law}") for law in ("st", "cst"))
+    if st is None or cst is None:
         return 0
-    rec = np.asarray(st["per_realisation"]["recovery"], float)
-    rec = np.where(np.isfinite(rec), rec, 1e9)
-    return int(np.argsort(rec)[len(rec) // 2])
+    a, b = (np.asarray(c["per_realisation"]["recovery"], float) for c in (st, cst))
+    ok = np.isfinite(a) & np.isfinite(b) & (np.asarray(st["per_realisation"]["saturated_during"]) >= 0.5)
+    idx = np.nonzero(ok)[0]
+    if idx.size == 0:
+        return 0
+    order = idx[np.argsort(b[idx] - a[idx], kind="stable")]
+    return int(order[len(order) // 2])
 
 
 if __name__ == "__main__":

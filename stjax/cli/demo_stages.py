@@ -7,7 +7,9 @@ version lacks (none now)."""
 from __future__ import annotations
 
 import math
+import shutil
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -123,12 +125,22 @@ def stage_arm(cfg, out, say, progress="lines") -> StageResult:
             "certified_at_L_1800": bool(cert_paper.certified),
             "metrics": {n: {k: _r(s.metrics[k], 17) for k, _, _ in _ARM_METRICS} for n, s in sols.items()}}
     data["render"] = pic
+    figures = {"arm_st.gif": f"The arm under super-twisting following the task ({pic['n_frames']} frames over "
+                             f"{a['horizon_s']:g} s; grey: the reference pose, dashed: the tool's reference path, red: "
+                             f"the tool's path; {pic['backend']} renderer; a still frame is arm_st.png).",
+               "arm_errors.png": "Joint errors |q* - q| (log scale).", "arm_torques.png": "Applied torques."}
+    if _WINDUP_PNG.exists():  # a saved figure of the repository's study (not computed by this run)
+        shutil.copyfile(_WINDUP_PNG, out / "arm_windup_pulse.png")
+        figures["arm_windup_pulse.png"] = (
+            "Saved from the windup study (python -m experiments.windup, results/windup/pulse.png, docs/windup.md), "
+            "not computed by this run: one realisation of a load pulse beyond the actuator limit on one joint "
+            "(grey band), plain against conditioned super-twisting at the same tuned gains; the plain integrator "
+            "winds up while the actuator saturates, the conditioned one follows the torque actually applied.")
     return StageResult("Arm paper: PD+ against super-twisting", summary, {"arm_metrics": tab,
-                       "arm_certificate": ctab}, {"arm_st.gif": f"The arm under super-twisting following the task "
-                       f"({pic['n_frames']} frames over {a['horizon_s']:g} s; grey: the reference pose, dashed: the "
-                       f"tool's reference path, red: the tool's path; {pic['backend']} renderer; a still frame is "
-                       f"arm_st.png).", "arm_errors.png": "Joint errors |q* - q| (log scale).",
-                       "arm_torques.png": "Applied torques."}, data)
+                       "arm_certificate": ctab}, figures, data)
+
+
+_WINDUP_PNG = Path(__file__).resolve().parents[2] / "results" / "windup" / "pulse.png"
 
 
 _FRAMES = 12  # frames per GIF: pictures cost about 0.1-0.3 s per panel and frame on the matplotlib renderer
@@ -136,7 +148,6 @@ _FRAMES = 12  # frames per GIF: pictures cost about 0.1-0.3 s per panel and fram
 
 def _render_pair(arm, out, stem, qs, q_refs, t, labels, title) -> dict:
     """``stem``.gif of the trajectories side by side, and its last frame as ``stem``.png (the still)."""
-    import shutil
     import tempfile
 
     from .. import render_arm_gif
