@@ -11,6 +11,7 @@ import numpy as np
 
 from .._checks import concrete
 from ..plants.base import rigid_arm
+from ._options import law_axes
 
 __all__ = ["fold_spec", "same_arm", "concretely_equal"]
 
@@ -81,7 +82,7 @@ def fold_spec(plant, controller, in_axes=(None, None, 0, None)):
     part ``None`` where its values are traced or ``plant`` is None). :func:`stjax.monte_carlo` computes it on the
     host and passes it to the batch engines as ``fold=``."""
     p = None if plant is None else _arm_fold(plant_arm(plant), in_axes[0] == 0)
-    c = _arm_fold(nominal_arm(controller), in_axes[1] == 0)
+    c = _arm_fold(nominal_arm(controller), law_axes(controller, in_axes[1]).nominal)
     return (p, c)
 
 
@@ -145,7 +146,7 @@ def concretely_equal(arm_a, arm_b, fields=ARM_FIELDS):
 def same_arm(plant, controller, in_axes=(None, None, 0, None)):
     """``True``/``False``: the plant's arm and the controller's nominal model are concretely equal in every
     parameter (and neither is batched) / are not; ``None``: not concrete (traced)."""
-    if in_axes[0] is not None or in_axes[1] is not None:
+    if in_axes[0] is not None or law_axes(controller, in_axes[1]).nominal:
         return False
     return concretely_equal(plant_arm(plant), nominal_arm(controller))
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-from typing import Any
+from typing import Any, NamedTuple
 
 import equinox as eqx
 import jax
@@ -140,6 +140,49 @@ class Problem(eqx.Module):
     check: bool = eqx.field(static=True, default=True)
 
 
+def _is_none(v):
+    return v is None
+
+
+def _axis_leaves(ax):
+    return jax.tree_util.tree_leaves(ax, is_leaf=_is_none)
+
+
+def _batched(ax) -> bool:
+    """Whether an axis entry (0, None, or a pytree of them) batches anything."""
+    return any(a == 0 for a in _axis_leaves(ax))
+
+
+class LawAxes(NamedTuple):
+    """Which parts of an arm law (:class:`stjax.control.arm.ArmLaw`) carry the batch axis: the nominal model and
+    each gain (``True``: a leading batch axis)."""
+
+    nominal: bool
+    gains: dict
+
+
+def law_axes(controller, axis) -> LawAxes:
+    """The batched parts of ``controller``'s arm law for its entry ``axis`` of ``in_axes``: 0 or None (the whole
+    controller), or a pytree of 0/None shaped like the controller (as :func:`jax.vmap` takes; a sweep of gains
+    over one shared model, say): the law the controller states is then read off the axes themselves."""
+    from ..control.arm import arm_law
+
+    law, why = arm_law(controller)
+    if law is None:
+        raise ValueError(f"stjax.engines: {why}.")
+    if axis is None or axis == 0:
+        return LawAxes(axis == 0, {k: axis == 0 for k in law.gains})
+    ax, _ = arm_law(axis)
+    return LawAxes(_batched(ax.nominal), {k: _batched(ax.gains.get(k)) for k in law.gains})
+
+
+def _batched_leaves(tree, ax):
+    if ax is None or ax == 0:
+        return jax.tree_util.tree_leaves(tree) if ax == 0 else []
+    picked = jax.tree_util.tree_map(lambda a, sub: sub if a == 0 else None, ax, tree, is_leaf=_is_none)
+    return jax.tree_util.tree_leaves(picked)
+
+
 def make_problem(plant, controller, task, disturbance=None, *, x0=None, in_axes=(None, None, 0, None),
                  batch_size=None, noise_std=None, key=None, check=True, **sim_options) -> Problem:
     """Validate and assemble a :class:`Problem`; ``sim_options`` are :func:`stjax.simulate`'s static options
@@ -147,17 +190,18 @@ def make_problem(plant, controller, task, disturbance=None, *, x0=None, in_axes=
     from ..simulate import sim_config
 
     in_axes = tuple(in_axes)
-    if len(in_axes) != 4 or any(a not in (0, None) for a in in_axes):
-        raise ValueError(f"simulate_batch: `in_axes` must be 4 entries of 0 or None, got {in_axes!r}.")
+    if len(in_axes) != 4 or any(a not in (0, None) for i, a in enumerate(in_axes) if i != 1) or any(
+            a not in (0, None) for a in _axis_leaves(in_axes[1])):
+        raise ValueError(f"simulate_batch: `in_axes` must be 4 entries of 0 or None (the controller's may be a "
+                         f"pytree of 0 and None shaped like it, as jax.vmap takes), got {in_axes!r}.")
     cfg = sim_config(noisy=noise_std is not None, **sim_options)
     disturbance = NoDisturbance() if disturbance is None else disturbance
     dtype = jnp.asarray(x0).dtype if x0 is not None else jnp.zeros(()).dtype
     B = batch_size
     for tree, ax in zip((plant, controller, disturbance, x0), in_axes):
-        if ax == 0:
-            leaves = [a for a in jax.tree_util.tree_leaves(tree) if eqx.is_array_like(a) and np.ndim(a) > 0]
-            if leaves:
-                B = int(np.shape(leaves[0])[0])
-                break
+        leaves = [a for a in _batched_leaves(tree, ax) if eqx.is_array_like(a) and np.ndim(a) > 0]
+        if leaves:
+            B = int(np.shape(leaves[0])[0])
+            break
     return Problem(plant, controller, task, disturbance, x0, noise_std, key, in_axes, cfg,
                    None if B is None else int(B), jnp.dtype(dtype), bool(check))

@@ -40,7 +40,7 @@ from ..plants.base import rigid_arm
 from ..simulate import STATUS_OK, Solution
 from ..tasks import time_derivatives
 from ._fold import _cast, _fold_arm, _per_joint, _to_minor, fold_spec
-from ._options import Exponent, FastOptions, Problem, exponent_form
+from ._options import Exponent, FastOptions, Problem, exponent_form, law_axes
 from ._rigid_body import _cholesky_solve, _dot, _forward_dynamics, _kinematics, _mass_matrix, _materialize, _rnea
 from ._scalar import _sub, _vsub, cosine_disturbance, disturbance_form
 
@@ -256,11 +256,11 @@ def _core(problem: Problem, opts: FastOptions):
     rigid, _ = rigid_arm(problem.plant)
     arm = _fold_arm(_cast(_to_minor(rigid.arm, pax == 0), dtype), fold[0], pax == 0)
     tau_max = _cast(_to_minor(rigid.tau_max, pax == 0), dtype)
-    nom = _fold_arm(_cast(_to_minor(law.nominal, cax == 0), dtype), fold[1], cax == 0)
+    la = law_axes(problem.controller, cax)  # which of the law's parts carry the batch
+    nom = _fold_arm(_cast(_to_minor(law.nominal, la.nominal), dtype), fold[1], la.nominal)
     n = int(np.shape(rigid.arm.d)[-1])  # also for a batched plant, whose d is (batch, n_dof)
-    cb = cax == 0
-    joints = lambda p: [_per_joint(_cast(_to_minor(p, cb), dtype), i, cb) for i in range(n)]  # noqa: E731
-    g = {k: joints(v) for k, v in law.gains.items()}
+    joints = lambda p, cb: [_per_joint(_cast(_to_minor(p, cb), dtype), i, cb) for i in range(n)]  # noqa: E731
+    g = {k: joints(v, la.gains[k]) for k, v in law.gains.items()}
     h = cfg.dt * cfg.n_sub
     sincos = opts.sincos
     tau_lim = [jnp.asarray(tau_max)[i] if jnp.ndim(tau_max) else tau_max for i in range(n)]

@@ -46,7 +46,7 @@ from ..simulate import STATUS_OK, Solution
 from ..tasks import time_derivatives
 from . import cpu_fast
 from ._fold import ARM_FIELDS, _arm_view, concretely_equal, same_arm
-from ._options import Exponent, KernelOptions, Problem
+from ._options import Exponent, KernelOptions, Problem, law_axes
 from ._rigid_body import _cholesky_solve, _forward_dynamics, _kinematics, _mass_matrix, _rnea
 from ..plants.base import rigid_arm
 from ._scalar import COSINE_FIELDS, _sub, cosine_disturbance, disturbance_form
@@ -138,7 +138,8 @@ def run(problem: Problem, options: KernelOptions = KernelOptions()) -> Solution:
         options, exponent=exponent, sincos="poly-floor" if options.sincos == "poly" else "lib",
         same_arm=resolve_same_arm(options.same_arm, plant, controller, in_axes),
         fold=cpu_fast.resolve_fold(options.fold, plant, controller, in_axes))
-    same_kin = _same_kinematics(rigid_arm(plant)[0].arm, arm_law(controller)[0].nominal) and in_axes[1] is None
+    same_kin = (_same_kinematics(rigid_arm(plant)[0].arm, arm_law(controller)[0].nominal)
+                and not law_axes(controller, in_axes[1]).nominal)
     return _pallas_jit(problem, resolved, same_kin)
 
 
@@ -159,6 +160,7 @@ def _pallas_core(problem: Problem, opts: KernelOptions, same_kin: bool):
     n = int(np.shape(plant.arm.d)[-1])
     h = cfg.dt * cfg.n_sub
     law, _ = arm_law(controller)
+    la = law_axes(controller, cax)  # which of the law's parts carry the batch
     form = disturbance_form(problem.disturbance)
     no_dist = isinstance(form, ZeroForm)
 
@@ -183,9 +185,9 @@ def _pallas_core(problem: Problem, opts: KernelOptions, same_kin: bool):
         shape = np.shape(getattr(plant.arm, k))
         add_shared("arm." + k, getattr(plant.arm, k), shape)
         # A batched controller (a sweep built by vmap) carries a batched nominal model: one row per entry.
-        (add_per if cax == 0 else add_shared)("nom." + k, getattr(law.nominal, k), shape)
+        (add_per if la.nominal else add_shared)("nom." + k, getattr(law.nominal, k), shape)
     # The link twists' cosines and sines, once, outside the kernel.
-    for part, arm_, batched in (("arm", plant.arm, False), ("nom", law.nominal, cax == 0)):
+    for part, arm_, batched in (("arm", plant.arm, False), ("nom", law.nominal, la.nominal)):
         alpha = jnp.asarray(arm_.alpha, dtype)
         (add_per if batched else add_shared)(part + ".alpha_c", jnp.cos(alpha), (n,))
         (add_per if batched else add_shared)(part + ".alpha_s", jnp.sin(alpha), (n,))
@@ -193,7 +195,7 @@ def _pallas_core(problem: Problem, opts: KernelOptions, same_kin: bool):
     # RK4 (time fraction, weight, next-stage increment) per stage, read by the kernel's stage loop.
     add_shared("rk4", np.asarray(RK4_TABLEAU).T, (3, 4))  # rows: time fraction, weight, next increment
     for k, v in law.gains.items():  # the law's parameters, one register per joint
-        (add_per if cax == 0 else add_shared)("g." + k, v, (n,))
+        (add_per if la.gains[k] else add_shared)("g." + k, v, (n,))
     if opts.exponent is Exponent.RUNTIME and law.lam is not None:  # one flag for the batch: a uniform branch
         add_shared("classic", jnp.all(jnp.asarray(law.lam) == -0.5), ())
     if not no_dist:

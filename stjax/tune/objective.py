@@ -85,17 +85,36 @@ def arm_rollouts(plant, task, designs, keys, *, kind="st", horizon, dt=1e-3, tra
                         backend=backend if kind == "st" or backend != "pallas" else "auto")
 
 
+def design_axes(controller, design: dict):
+    """The ``in_axes`` of ``controller(design)`` under a ``vmap`` over designs: 0 for the leaves that depend on the
+    design, None for the rest (its nominal model, a fixed exponent): read off the builder's jaxpr, so that the
+    engines get one shared model and pack only the gains per realisation (the GPU kernel compiles a per-realisation
+    model and a second Newton-Euler pass otherwise)."""
+    from jax.extend.core import Literal
+
+    closed, shape = jax.make_jaxpr(controller, return_shape=True)(design)
+    jaxpr = closed.jaxpr
+    dep = set(jaxpr.invars)
+    for eqn in jaxpr.eqns:  # forward: an equation's outputs depend on the design if any of its inputs does
+        if any(not isinstance(v, Literal) and v in dep for v in eqn.invars):
+            dep.update(eqn.outvars)
+    flags = [0 if not isinstance(v, Literal) and v in dep else None for v in jaxpr.outvars]
+    return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(shape), flags)
+
+
 def crn_rollouts(plant, task, designs: dict, keys, controller, disturbance, **sim):
     """Every design on every realisation (common random numbers across designs): ``designs`` a dict of
     ``(n_designs, ...)`` arrays, ``controller(design) -> controller`` of one design's dict, ``disturbance(key)`` of
     one of the ``(n_real, 2)`` PRNG ``keys``; ``sim`` are :func:`stjax.simulate_batch`'s keywords. Returns
-    ``(metrics, status)`` with a leading ``(n_designs, n_real)``."""
+    ``(metrics, status)`` with a leading ``(n_designs, n_real)``. The controller is batched only in the leaves
+    that depend on the design (:func:`design_axes`)."""
     nd = jnp.shape(jax.tree_util.tree_leaves(designs)[0])[0]
     nr = keys.shape[0]
     flat = {k: jnp.repeat(jnp.asarray(v), nr, axis=0) for k, v in designs.items()}
     dist = jax.vmap(disturbance)(jnp.tile(keys, (nd, 1)))
-    ctrl = jax.vmap(controller)(flat)
-    sol = simulate_batch(plant, ctrl, task, dist, in_axes=(None, 0, 0, None), **sim)
+    axes = design_axes(controller, jax.tree_util.tree_map(lambda v: v[0], flat))
+    ctrl = jax.vmap(controller, out_axes=axes)(flat)
+    sol = simulate_batch(plant, ctrl, task, dist, in_axes=(None, axes, 0, None), **sim)
     shape = lambda x: x.reshape((nd, nr) + x.shape[1:])  # noqa: E731
     return jax.tree_util.tree_map(shape, sol.metrics), shape(sol.status)
 
