@@ -88,7 +88,9 @@ def simulate_batch(plant, controller, task, disturbance=None, *, x0=None, in_axe
 
     Args:
         plant, controller, task, disturbance, x0: as for :func:`stjax.simulate`; those whose entry of
-            ``in_axes = (plant, controller, disturbance, x0)`` is 0 carry a leading batch axis.
+            ``in_axes = (plant, controller, disturbance, x0)`` is 0 carry a leading batch axis; the controller's entry
+            may also be a pytree of 0 and None shaped like it (as :func:`jax.vmap` takes: a sweep of gains over one
+            shared nominal model, which the fast path and the kernel then fold and share).
         options: an engine's options object (:class:`FastOptions`, :class:`KernelOptions`); or give its fields
             as keywords (each engine ignores the others' fields).
         kwargs: :func:`stjax.simulate`'s keyword options (``horizon`` and ``dt`` required), and engine options.
