@@ -69,10 +69,30 @@ def test_conditioned_integrator_stays_bounded_through_a_pulse_while_the_plain_on
     d = stjax.LoadPulse(base, jnp.array([LIM + 0.2, 0.0, 0.0, 0.0]), jnp.asarray(0.2), jnp.asarray(0.5),
                         jnp.asarray(0.02))
     z = {}
-    for name, c in (("plain", stjax.arm_super_twisting(arm)), ("conditioned", stjax.arm_conditioned_st(arm, tau_max=LIM))):
+    laws = (("plain", stjax.arm_super_twisting(arm)), ("conditioned", stjax.arm_conditioned_st(arm, tau_max=LIM)))
+    for name, c in laws:
         sol = stjax.simulate(plant, c, task, d, horizon=0.7, dt=1e-3, transient_s=0.1)
         assert float(sol.metrics["saturation_fraction"][0]) > 0.6  # the actuator is overloaded on joint 1
         z[name] = abs(float(sol.final_cstate[0]))
     k2, T = 1980.0, 0.5
     assert z["plain"] > 0.9 * k2 * T  # winds up at almost the relay's full rate
     assert z["conditioned"] < 0.2 * z["plain"]
+
+
+@pytest.mark.slow
+def test_fast_path_runs_the_overload_family_as_the_general_engine():
+    # The fast path evaluates a LoadPulse through its per-realisation call of the disturbance (no closed form).
+    arm = stjax.anthropomorphic_arm()
+    task = stjax.arm_paper_task(arm)
+    plant = stjax.ManipulatorPlant(arm, tau_max=np.full(4, LIM))
+    keys = jax.random.split(jax.random.PRNGKey(5), 4)
+    d = jax.vmap(lambda k: stjax.random_overload_disturbance(k, tau_max=LIM, start=(0.05, 0.1), duration=(0.1, 0.2)))(
+        keys)
+    c = stjax.arm_super_twisting(arm)
+    sols = [stjax.simulate_batch(plant, c, task, d, horizon=0.3, dt=1e-3, backend=b, transient_s=0.1)
+            for b in ("generic", "fast")]
+    assert float(np.asarray(sols[0].metrics["saturation_fraction"]).max()) > 0.3  # the pulse overloads
+    x0, x1 = (np.asarray(s.final_state) for s in sols)
+    np.testing.assert_allclose(x1, x0, rtol=0, atol=1e-9 * np.abs(x0).max())
+    np.testing.assert_allclose(np.asarray(sols[1].metrics["iae_integral"]), np.asarray(sols[0].metrics["iae_integral"]),
+                               rtol=1e-9)
