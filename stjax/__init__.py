@@ -36,6 +36,7 @@ from .plants.arm import inverse_kinematics as inverse_kinematics
 from .plants.arm import inverse_kinematics_seed as inverse_kinematics_seed
 from .plants.arm import UnreachableTargetError as UnreachableTargetError
 from .plants.base import ManipulatorPlant as ManipulatorPlant
+from .plants.base import RigidArm as RigidArm
 from .plants.base import Plant as Plant
 from .plants.exoskeleton import exo_a_b as exo_a_b
 from .plants.exoskeleton import exo_coriolis as exo_coriolis
@@ -71,6 +72,8 @@ from .tasks import time_derivatives as time_derivatives
 
 # Disturbances (one protocol for both plants) and uncertainty
 from .disturbances import ActuatorGainFault as ActuatorGainFault
+from .disturbances.base import CosineForm as CosineForm
+from .disturbances.base import ZeroForm as ZeroForm
 from .disturbances import arm_paper_disturbance as arm_paper_disturbance
 from .disturbances import CombinedExoDisturbance as CombinedExoDisturbance
 from .disturbances import CosineStateDisturbance as CosineStateDisturbance
@@ -131,6 +134,7 @@ from .metrics import summarize as summarize
 from .simulate import simulate as simulate
 from .simulate import SimulationError as SimulationError
 from .simulate import Solution as Solution
+from ._precision import PrecisionWarning as PrecisionWarning
 
 # Engines and Monte Carlo
 from .engines import Exponent as Exponent
