@@ -26,7 +26,8 @@ w_chattering 0.02, the certified parameterisation, the same start), CMA-ES at th
 13 x 16 = 12480 rollouts, as ``stjax tune`` runs it) against ``pathwise`` (Adam on the exact implicit law's pathwise
 gradient: the arm-ist controller ignores the tuner's smoothing width, its input being continuous in sigma) and
 ``mixed`` (per-coordinate inverse-variance mix with the zeroth-order estimate), each within a third of CMA-ES's
-rollouts; the held-out objective (the tuner's formula with the tracking-loss term, 19 s, metrics after 5 s) of the
+rollouts, ``cma-es+pathwise`` and ``cma-es@2080+pathwise`` (pathwise with a smaller step from CMA-ES's mean after
+3952 or 2080 rollouts, 4160 in all) and ``pathwise-small-step`` (that step from the start); the held-out objective (the tuner's formula with the tracking-loss term, 19 s, metrics after 5 s) of the
 designs along each run on the first 64 held-out realisations, and of the final designs on all 256. ``plot``: the
 figures ``gradients.png`` and ``tuning.png`` from the two JSON files. Needs pycma for the CMA-ES run.
 """
@@ -58,6 +59,7 @@ WIDTHS = (0.05, 0.005)  # the tuner's smoothing range for the explicit law
 FRONT = "results/tuning/implicit_vs_explicit_full/implicit_vs_explicit.json"
 HELDOUT_SEED, HELDOUT_N, HELDOUT_H, HELDOUT_TR = 1000, 256, 19.0, 5.0
 CURVE_N = 64  # held-out realisations per design along the runs (the first 64 of the 256)
+GRADIENT_RUNS = ("pathwise", "mixed", "cma-es+pathwise", "cma-es@2080+pathwise", "pathwise-small-step")
 
 
 def _save(path, res):
@@ -247,6 +249,16 @@ def part_tune(args, out):
                        options={"popsize": 13, "sigma0": 0.3, "seed": 0, "refresh": 10}),
         "mixed": dict(method="mixed", iterations=args.mixed_iterations, key=key,
                       options={"learning_rate": 0.25, "lr_final": 0.02, "refresh": 10, "sigma": 0.1, "n_pairs": 6}),
+        # pathwise as a refiner: from CMA-ES's mean after 19 generations (3952 rollouts), 13 steps of 16 with a
+        # smaller step, 4160 rollouts in all (a third of CMA-ES's)
+        "cma-es+pathwise": dict(method="pathwise", iterations=13, key=key, after=("cma-es", 3952),
+                                options={"learning_rate": 0.05, "lr_final": 0.01, "refresh": 10}),
+        # the same from CMA-ES's mean after 10 generations (2080 rollouts): 130 steps
+        "cma-es@2080+pathwise": dict(method="pathwise", iterations=130, key=key, after=("cma-es", 2080),
+                                     options={"learning_rate": 0.05, "lr_final": 0.01, "refresh": 10}),
+        # pathwise from the start with the refiners' smaller step: 260 steps of 16 = 4160 rollouts
+        "pathwise-small-step": dict(method="pathwise", iterations=260, key=key,
+                                    options={"learning_rate": 0.05, "lr_final": 0.01, "refresh": 10}),
     }
     res.update({"problem": "stjax.tune.preset('arm-ist') at the recipe's defaults (2 s rollouts, w_chattering 0.02)",
                 "batch": base["batch"], "heldout": {"seed": HELDOUT_SEED, "n_final": HELDOUT_N, "n_curve": CURVE_N,
@@ -256,21 +268,28 @@ def part_tune(args, out):
         if name in res["runs"] and res["runs"][name].get("done"):
             continue
         t0 = time.perf_counter()
+        offset, opts = 0, dict(r["options"])
+        if "after" in r:  # start from another run's design after `offset` rollouts
+            src, offset = r["after"]
+            opts["raw0"] = jnp.asarray([h["raw"] for h in res["runs"][src]["history"] if h["rollouts"] == offset][0])
         tr = st.tune(prob, method=r["method"], iterations=int(r["iterations"]), batch=base["batch"], key=r["key"],
-                     checkpoint=out / f"checkpoint_{name}.npz", progress="lines", **r["options"])
+                     checkpoint=out / f"checkpoint_{name}.npz", progress="lines", **opts)
         hist = [{k: v for k, v in h.items() if k in ("iteration", "objective", "rollouts", "raw", "iae",
                                                       "chattering", "grad_norm", "dropped", "lost")}
                 for h in tr.history]
+        for h in hist:
+            h["rollouts"] += offset
         res["runs"][name] = {"method": r["method"], "iterations": int(r["iterations"]), "options": r["options"],
-                             "rollouts": int(tr.rollouts), "wall_s": time.perf_counter() - t0,
+                             "after": r.get("after"), "rollouts": int(tr.rollouts) + offset,
+                             "wall_s": time.perf_counter() - t0,
                              "timings": tr.timings, "raw": tr.raw.tolist(),
                              "params": {k: np.asarray(v).tolist() for k, v in tr.params.items()},
                              "feasible": tr.feasible, "history": hist}
         _save(path, res)
-        print(f"{name}: {tr.rollouts} rollouts in {time.perf_counter() - t0:.0f} s", flush=True)
+        print(f"{name}: {tr.rollouts + offset} rollouts in {time.perf_counter() - t0:.0f} s", flush=True)
         # held out along the run (the first CURVE_N) and the final design (all HELDOUT_N)
         pts = _curve_points(hist, tr.raw, r["method"] != "cma-es")
-        curve = [{"rollouts": 0, **_held(prob, prob.raw0, CURVE_N, hkey)}]
+        curve = [{"rollouts": offset, **_held(prob, opts.get("raw0", prob.raw0), CURVE_N, hkey)}]
         for i in _pick(pts):
             ro, raw = pts[i]
             curve.append({"rollouts": ro, **_held(prob, raw, CURVE_N, hkey)})
@@ -304,7 +323,7 @@ def summarise_tune(res):
     c = runs["cma-es"]
     target, budget = c["final"]["objective"], c["rollouts"] / 3
     s = {"cma_es_heldout_objective": target, "cma_es_rollouts": c["rollouts"], "one_third_budget": budget}
-    for name in ("pathwise", "mixed"):
+    for name in GRADIENT_RUNS:
         if name in runs and "final" in runs[name]:
             r = runs[name]
             s[name] = {"rollouts": r["rollouts"], "heldout_objective": r["final"]["objective"],
@@ -315,7 +334,7 @@ def summarise_tune(res):
             hit = [p["rollouts"] for p in r.get("curve", []) if cend is not None and p["objective"] <= cend]
             s[name]["first_rollouts_at_or_below_cma_es_end_on_curve_set"] = min(hit) if hit else None
     s["goal_met"] = any(s.get(n, {}).get("within_one_third") and s.get(n, {}).get("reaches_cma_es")
-                        for n in ("pathwise", "mixed"))
+                        for n in GRADIENT_RUNS)
     res["summary"] = s
 
 
@@ -381,7 +400,8 @@ def plot(out):
     if t.exists():
         res = json.loads(t.read_text())
         fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.8))
-        colors = {"cma-es": "C0", "pathwise": "C3", "mixed": "C2", "zo-adam_front": "C1"}
+        colors = {"cma-es": "C0", "pathwise": "C3", "mixed": "C2", "zo-adam_front": "C1", "cma-es+pathwise": "C4",
+                  "cma-es@2080+pathwise": "C5", "pathwise-small-step": "C6"}
         for name, r in res["runs"].items():
             c = colors.get(name, "k")
             if "history" in r:
