@@ -129,6 +129,7 @@ def test_conditioned_st_integrator_follows_admissible_control(arm):
     assert np.all(np.asarray(lo) < np.asarray(hi))
 
 
+@pytest.mark.slow  # 0.4 s horizon, 3 compiles; tests/test_engine_laws.py checks the same at 20 samples by default
 def test_conditioned_st_fast_path_agrees_with_general_engine(arm):
     """The conditioned law on the CPU fast path (batch-minor, Cholesky) against vmap(simulate) (LU solve) at a
     limit where the conditioning acts: same states to rounding, and not the plain law's."""
