@@ -40,11 +40,13 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 
-from .._checks import check_gain
+from .._checks import check_gain, concrete
 from .._math import sign
 from .._types import JointGain
 from ..plants.exoskeleton import ExoskeletonParams
@@ -147,6 +149,21 @@ def _check_period(where: str, Ts_law: float, Ts) -> None:
                          f"build it with Ts={Ts!r} or simulate with Ts={Ts_law!r}.")
 
 
+def _warn_slope(where: str, slope, Ts) -> None:
+    """On the arm the acceleration is held over a sample, so the law's deadbeat branch is a map of ``(e, e', v)``
+    with ``det(A + I) = 2 - 4 slope T``: unstable for ``slope Ts > 1/2`` (docs/control_laws.md, "How far the arm
+    moves the late |sigma| from L T^2"). A warning where the values are concrete (nothing to check under a trace)."""
+    s = concrete(slope)
+    if s is None or Ts is None:
+        return
+    st = np.asarray(s, float) * float(Ts)
+    if np.any(st > 0.5):
+        j = int(np.argmax(st))
+        warnings.warn(f"{where}: slope * Ts = {float(np.ravel(st)[j]):.3g} > 1/2 (entry {j}): with the acceleration "
+                      f"held over a sample the implicit law's deadbeat branch is unstable there (docs/control_laws.md); "
+                      f"lower the slope or Ts.", RuntimeWarning, stacklevel=3)
+
+
 def _check_Ts(where, Ts):
     if not (isinstance(Ts, (int, float)) and math.isfinite(Ts) and Ts > 0):
         raise ValueError(f"{where}: `Ts` (the law's sampling period) must be a positive Python float, got {Ts!r}.")
@@ -192,6 +209,8 @@ class ImplicitSTController(SlidingModeController):
     def validate(self, plant, *, dt, Ts, y0=None, integrator="rk4") -> None:
         self.surface.validate(plant, dt=dt, Ts=Ts, y0=y0, integrator=integrator)
         _check_period(type(self).__name__, self.reaching_law.Ts, Ts)
+        if isinstance(self.surface, ArmSlidingSurface):
+            _warn_slope(type(self).__name__, self.surface.slope, Ts)
 
 
 class ConditionedImplicitArmST(Controller):
@@ -241,6 +260,7 @@ class ConditionedImplicitArmST(Controller):
     def validate(self, plant, *, dt, Ts, y0=None, integrator="rk4") -> None:
         self.surface.validate(plant, dt=dt, Ts=Ts, y0=y0, integrator=integrator)
         _check_period("ConditionedImplicitArmST", self.Ts, Ts)
+        _warn_slope("ConditionedImplicitArmST", self.surface.slope, Ts)
 
 
 def arm_implicit_st(nominal: SerialManipulator, *, k1=ARM_ST_K1, k2=ARM_ST_K2, slope=ARM_ST_SLOPE,
