@@ -16,6 +16,14 @@ Status (:class:`Status`, names in ``STATUS_NAMES``): ``ok``; ``non-finite state`
 ``lost_tracking``: ``|e|`` exceeded ``lost_tracking_bound`` on some joint after the transient, or the controller's
 integrator left ``integrator_bound`` -- the simulation continues and its metrics stay valid; its time is the first
 crossing.
+
+**Overload windows.** A disturbance that states one (``overload_window() -> (w0, w1)``, :class:`stjax.LoadPulse`) is
+allowed to exceed the actuator from ``w0`` to ``w1``; no law tracks through that. The engines then excuse lost
+tracking from ``w0`` to ``w1 + cfg.window_grace_s`` (``metrics_update(..., excused=...)``) and thread a
+:class:`WindowState` beside the metrics (:func:`window_init`, :func:`window_update`, :func:`window_finalize`):
+per joint, the peak error after the window, the recovery time (from ``w1`` until ``|e| <= cfg.recovery_tol`` for
+good; ``inf``: still above it at the last sample), the IAE from ``w0`` on and the saturated share of the window's
+samples. Without a window none of this is traced.
 """
 
 from __future__ import annotations
@@ -29,7 +37,8 @@ import jax.numpy as jnp
 import numpy as np
 
 __all__ = ["MetricsState", "Status", "STATUS_NAMES", "metrics_init", "metrics_update", "metrics_finalize",
-           "failure_step", "freeze", "finalize_status", "summarize", "window_is_empty"]
+           "failure_step", "freeze", "finalize_status", "summarize", "window_is_empty", "WindowState",
+           "overload_window", "window_init", "window_excused", "window_update", "window_finalize"]
 
 
 class Status(enum.IntEnum):
@@ -90,18 +99,22 @@ def metrics_init(n, dtype, t0) -> MetricsState:
                           for k in MetricsState._fields))
 
 
-def metrics_update(m: MetricsState, t, h, e, ws_err, tau, tau_cmd, sigma, tau_max, z_abs, cfg, active):
+def metrics_update(m: MetricsState, t, h, e, ws_err, tau, tau_cmd, sigma, tau_max, z_abs, cfg, active,
+                   excused=None):
     """One sample at time ``t`` (period ``h``): tracking error ``e``, tool-position error ``ws_err`` (shared),
     applied and commanded torques, sliding variable, actuator limit and ``|z|`` of the controller's integrator
     (for ``cfg.integrator_bound``). A joint loses track at the first sample after the transient with
     ``|e| > cfg.lost_tracking_bound`` (so ``max_abs_error_after_transient`` exceeds the bound exactly when it
-    did), or when ``|z|`` exceeds ``cfg.integrator_bound``. ``active``: the realisation has not failed (a failed one keeps its metrics)."""
+    did), or when ``|z|`` exceeds ``cfg.integrator_bound``. ``active``: the realisation has not failed (a failed one keeps its metrics).
+    ``excused`` (optional, boolean): no loss of track counts there (an overload window, :func:`window_excused`)."""
     after = t >= cfg.t0 + cfg.transient_s
     ae = jnp.abs(e)
     first = m.n == 0
     lost = after & (ae > cfg.lost_tracking_bound)
     if cfg.integrator_bound is not None:
         lost = lost | (z_abs > cfg.integrator_bound)
+    if excused is not None:
+        lost = lost & ~excused
     new = MetricsState(
         n=m.n + 1,
         ie=m.ie + e,
@@ -124,6 +137,69 @@ def metrics_update(m: MetricsState, t, h, e, ws_err, tau, tau_cmd, sigma, tau_ma
         lost_time=jnp.where(lost, jnp.minimum(m.lost_time, t), m.lost_time),
     )
     return jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), new, m)
+
+
+class WindowState(NamedTuple):
+    """Per joint, for a disturbance with an overload window ``[w0, w1]`` (module docstring)."""
+
+    peak_during: jax.Array  # max |e| over the samples in [w0, w1] [rad]
+    peak_after: jax.Array  # max |e| over the samples t >= w1 [rad]
+    last_above: jax.Array  # last sample t >= w1 with |e| > cfg.recovery_tol (-inf: none) [s]
+    last_lost: jax.Array  # last sample t >= w1 with |e| > cfg.lost_tracking_bound (-inf: none) [s]
+    iae_from: jax.Array  # integral of |e| dt over the samples t >= w0 [rad s]
+    sat_in: jax.Array  # samples in [w0, w1] with |tau_cmd| > tau_max
+    n_in: jax.Array  # samples in [w0, w1]
+
+
+def overload_window(disturbance):
+    """The disturbance's overload window ``(w0, w1)``, or ``None`` (also for a plain function or ``None``)."""
+    f = getattr(disturbance, "overload_window", None)
+    return None if f is None else f()
+
+
+def window_init(n, dtype) -> WindowState:
+    return WindowState(*(jnp.full((n,), -jnp.inf if k.startswith("last_") else 0.0, dtype) for k in WindowState._fields))
+
+
+def window_excused(t, window, cfg):
+    """Lost tracking is excused at ``w0 <= t <= w1 + cfg.window_grace_s``."""
+    w0, w1 = window
+    return (t >= w0) & (t <= w1 + cfg.window_grace_s)
+
+
+def window_update(w: WindowState, t, h, e, tau_cmd, tau_max, window, cfg, active) -> WindowState:
+    """One sample at time ``t`` (the same arguments as :func:`metrics_update`; ``window`` broadcasts against ``e``)."""
+    w0, w1 = window
+    ae = jnp.abs(e)
+    after, inside = t >= w1, (t >= w0) & (t <= w1)
+    new = WindowState(
+        peak_during=jnp.where(inside, jnp.maximum(w.peak_during, ae), w.peak_during),
+        peak_after=jnp.where(after, jnp.maximum(w.peak_after, ae), w.peak_after),
+        last_above=jnp.where(after & (ae > cfg.recovery_tol), t, w.last_above),
+        last_lost=jnp.where(after & (ae > cfg.lost_tracking_bound), t, w.last_lost),
+        iae_from=w.iae_from + jnp.where(t >= w0, h * ae, 0.0),
+        sat_in=w.sat_in + (inside & (jnp.abs(tau_cmd) > tau_max)),
+        n_in=w.n_in + inside,
+    )
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), new, w)
+
+
+def window_finalize(w: WindowState, h, window, cfg) -> dict:
+    """The window metrics by name, per joint. ``window_recovery_time``: from ``w1`` until ``|e| <= recovery_tol`` for
+    good (0: never above it after ``w1``; ``inf``: above it at the last sample); a realisation's recovery is the
+    largest over its joints. ``window_recovery_time_to_bound``: the same for ``lost_tracking_bound``."""
+    t_last = cfg.t0 + (cfg.n_macro - 1) * h
+    w1 = window[1]
+
+    def recovery(last):
+        return jnp.where(last >= t_last - 0.5 * h, jnp.inf, jnp.where(jnp.isfinite(last), last + h - w1, 0.0))
+
+    return {"window_peak_error_during": w.peak_during,  # [rad]
+            "window_peak_error_after": w.peak_after,  # [rad]
+            "window_recovery_time": recovery(w.last_above),  # [s]
+            "window_recovery_time_to_bound": recovery(w.last_lost),  # [s]
+            "window_iae_from": w.iae_from,  # [rad s]
+            "window_saturation_fraction": w.sat_in / jnp.maximum(w.n_in, 1)}
 
 
 def window_is_empty(cfg) -> bool:

@@ -36,7 +36,8 @@ import numpy as np
 from .closed_loop import hold_update, saturate, state_status
 from .integrators import STAGE_FRACTIONS, integrator_step
 from .metrics import STATUS_NAMES, Status, failure_step, finalize_status, freeze, metrics_finalize, metrics_init
-from .metrics import LOST_TRACKING_BOUND, metrics_update
+from .metrics import LOST_TRACKING_BOUND, metrics_update, overload_window, window_excused, window_finalize
+from .metrics import window_init, window_update
 from .metrics import summarize as summarize
 from .disturbances import NoDisturbance
 from .tasks import time_derivatives
@@ -87,11 +88,13 @@ class SimConfig(NamedTuple):
     noisy: bool
     lost_tracking_bound: float = LOST_TRACKING_BOUND
     integrator_bound: float | None = None
+    window_grace_s: float = 2.0
+    recovery_tol: float = 1e-3
 
 
 def sim_config(*, horizon, dt, controller_mode="sampled", Ts=None, integrator="rk4", transient_s=5.0,
                record_every=0, sigma_tol=1e-3, state_bound=1e3, t0=0.0, noisy=False, lost_tracking_bound=LOST_TRACKING_BOUND,
-               integrator_bound=None) -> SimConfig:
+               integrator_bound=None, window_grace_s=2.0, recovery_tol=1e-3) -> SimConfig:
     """Validate the static options (plain ``ValueError``s that say what to write instead)."""
     if not (np.isfinite(dt) and dt > 0):
         raise ValueError(f"simulate: `dt` must be a positive number of seconds, got {dt!r}.")
@@ -130,9 +133,13 @@ def sim_config(*, horizon, dt, controller_mode="sampled", Ts=None, integrator="r
     for name, v in (("lost_tracking_bound", lost_tracking_bound), ("integrator_bound", integrator_bound)):
         if v is not None and not (float(v) > 0):
             raise ValueError(f"simulate: `{name}` must be a positive bound (or inf), got {v!r}.")
+    for name, v in (("window_grace_s", window_grace_s), ("recovery_tol", recovery_tol)):
+        if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+            raise ValueError(f"simulate: `{name}` must be a non-negative Python number, got {v!r}.")
     cfg = SimConfig(float(dt), n_macro, n_sub, continuous, integrator, float(transient_s), int(record_every),
                      float(sigma_tol), float(state_bound), float(t0), bool(noisy), float(lost_tracking_bound),
-                     None if integrator_bound is None else float(integrator_bound))
+                     None if integrator_bound is None else float(integrator_bound), float(window_grace_s),
+                     float(recovery_tol))
     return cfg
 
 
@@ -211,15 +218,23 @@ def _core(plant, controller, task, disturbance, x0, key, noise_std, cfg: SimConf
             c_new = hold_update(c, h, out.cstate_dot)
             return x_new, c_new, out, tau, ref_k
 
+    window = overload_window(disturbance)
+    if window is not None:
+        window = tuple(jnp.asarray(w, dtype) for w in window)
+
     def body(carry, ref_k):
-        x, c, m, status, fail_time, k = carry
+        x, c, (m, wm), status, fail_time, k = carry
         t = cfg.t0 + k.astype(dtype) * h
         x_new, c_new, out, tau, refs = macro(x, c, k, t, ref_k)
         q = plant.joint_positions(x)
         e = refs[0] - q
         active = status == STATUS_OK
         ws = ws_error(q, refs[0])
-        m = metrics_update(m, t, h, e, ws, tau, out.tau, out.sigma, tau_max, _integrator_abs(c, n), cfg, active)
+        excused = None if window is None else window_excused(t, window, cfg)
+        m = metrics_update(m, t, h, e, ws, tau, out.tau, out.sigma, tau_max, _integrator_abs(c, n), cfg, active,
+                           excused)
+        if window is not None:
+            wm = window_update(wm, t, h, e, out.tau, tau_max, window, cfg, active)
         finite, inside = state_status([x_new], jax.tree_util.tree_leaves(c_new), cfg.state_bound, reduce=jnp.all)
         new_status, fail_time, keep = failure_step(status, fail_time, finite, inside, t + h)
         x_next, c_next = freeze(keep, (x_new, c_new), (x, c))
@@ -229,10 +244,11 @@ def _core(plant, controller, task, disturbance, x0, key, noise_std, cfg: SimConf
                        sigma=out.sigma)
             if has_ws:
                 rec["workspace_error"] = ws
-        return (x_next, c_next, m, new_status, fail_time, k + 1), rec
+        return (x_next, c_next, (m, wm), new_status, fail_time, k + 1), rec
 
-    carry0 = (x0, cstate0, metrics_init(n, dtype, cfg.t0), jnp.asarray(STATUS_OK), jnp.asarray(jnp.inf, dtype),
-              jnp.asarray(0))
+    wm0 = () if window is None else window_init(n, dtype)
+    carry0 = (x0, cstate0, (metrics_init(n, dtype, cfg.t0), wm0), jnp.asarray(STATUS_OK),
+              jnp.asarray(jnp.inf, dtype), jnp.asarray(0))
     if cfg.record_every > 1:
         r = cfg.record_every
         n_out = cfg.n_macro // r
@@ -245,9 +261,12 @@ def _core(plant, controller, task, disturbance, x0, key, noise_std, cfg: SimConf
         carry, traj = jax.lax.scan(outer, carry0, xs_chunks, length=n_out)
     else:
         carry, traj = jax.lax.scan(body, carry0, xs, length=cfg.n_macro)
-    x, c, m, status, fail_time, _ = carry
+    x, c, (m, wm), status, fail_time, _ = carry
     status, fail_time = finalize_status(status, fail_time, m.lost_time)
-    return Solution(metrics_finalize(m, h, cfg, has_ws), status, fail_time, x, c, traj)
+    metrics = metrics_finalize(m, h, cfg, has_ws)
+    if window is not None:
+        metrics.update(window_finalize(wm, h, window, cfg))
+    return Solution(metrics, status, fail_time, x, c, traj)
 
 
 def _integrator_abs(c, n):
@@ -296,6 +315,8 @@ def simulate(
     t0: float = 0.0,
     lost_tracking_bound: float = LOST_TRACKING_BOUND,
     integrator_bound: float | None = None,
+    window_grace_s: float = 2.0,
+    recovery_tol: float = 1e-3,
     throw: bool = False,
     check: bool = True,
 ) -> Solution:
@@ -323,6 +344,10 @@ def simulate(
             ``lost_tracking`` (first crossing in ``fail_time``); it is not frozen, its metrics stay valid.
         integrator_bound: optional bound on ``|z|`` of the controller's integrator state: leaving it is also
             ``lost_tracking``.
+        window_grace_s: for a disturbance with an overload window ``[w0, w1]`` (:class:`stjax.LoadPulse`): lost
+            tracking is excused from ``w0`` to ``w1 + window_grace_s`` [s], and the metrics gain ``window_*``
+            (:mod:`stjax.metrics`).
+        recovery_tol: the error band of ``window_recovery_time`` [rad].
         throw: raise :class:`SimulationError` if the (unbatched) realisation fails.
         check: run the controller's trace-time checks (e.g. the sampled PD+ loop's stability); ``False`` lets a
             diagnosed-unstable configuration run, to be flagged by ``status`` instead.
@@ -334,7 +359,7 @@ def simulate(
     cfg = sim_config(horizon=horizon, dt=dt, controller_mode=controller_mode, Ts=Ts, integrator=integrator,
                      transient_s=transient_s, record_every=record_every, sigma_tol=sigma_tol,
                      state_bound=state_bound, t0=t0, noisy=noisy, lost_tracking_bound=lost_tracking_bound,
-                     integrator_bound=integrator_bound)
+                     integrator_bound=integrator_bound, window_grace_s=window_grace_s, recovery_tol=recovery_tol)
     if noisy and key is None:
         raise ValueError("simulate: measurement noise (`noise_std`) needs a PRNG `key`.")
     if noisy and cfg.continuous:

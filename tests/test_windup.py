@@ -96,3 +96,9 @@ def test_fast_path_runs_the_overload_family_as_the_general_engine():
     np.testing.assert_allclose(x1, x0, rtol=0, atol=1e-9 * np.abs(x0).max())
     np.testing.assert_allclose(np.asarray(sols[1].metrics["iae_integral"]), np.asarray(sols[0].metrics["iae_integral"]),
                                rtol=1e-9)
+    # The window metrics (stjax.metrics, window_*) and the excused loss of track agree as well.
+    for k in ("window_peak_error_after", "window_peak_error_during", "window_iae_from", "window_saturation_fraction",
+              "window_recovery_time", "window_recovery_time_to_bound"):
+        np.testing.assert_allclose(np.asarray(sols[1].metrics[k]), np.asarray(sols[0].metrics[k]), rtol=1e-9,
+                                   atol=1e-12, err_msg=k)
+    np.testing.assert_array_equal(np.asarray(sols[1].status), np.asarray(sols[0].status))

@@ -19,6 +19,11 @@ evaluate element-wise (:class:`ZeroForm`, :class:`CosineForm`), or ``None`` (the
 calls the disturbance itself under ``vmap`` and the GPU kernel refuses it with the reason. A disturbance of any
 class that returns a form runs on both; a subclass that redefines ``__call__`` states its own form (the defaults of
 :class:`NoDisturbance` and :class:`~stjax.CosineStateDisturbance` return ``None`` for such a subclass).
+
+A disturbance may also state an *overload window*, ``overload_window() -> (begin, end)`` [s] (default ``None``): a
+time span in which it is allowed to exceed what the actuator can supply (:class:`~stjax.LoadPulse`). The engines then
+excuse lost tracking from ``begin`` to ``end + window_grace_s`` and add the window metrics of
+:mod:`stjax.metrics` (peak error after the window, recovery time, IAE from the window on).
 """
 
 from __future__ import annotations
@@ -60,6 +65,11 @@ class Disturbance(eqx.Module):
         """This disturbance as one of the closed forms the batch engines evaluate per joint, from its fields (also
         on a batched disturbance, outside ``vmap``: return fields or element-wise expressions of them); ``None``:
         none (module docstring)."""
+        return None
+
+    def overload_window(self):
+        """``(begin, end)`` [s] in which this disturbance may exceed the actuator (scalars, or ``(batch,)`` on a
+        batched disturbance); ``None`` (the default): none (module docstring)."""
         return None
 
 

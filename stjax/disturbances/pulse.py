@@ -98,6 +98,11 @@ class LoadPulse(Disturbance):
         """``(begin, end)`` [s] where the pulse is non-zero: ``(t_start - ramp, t_start + duration + ramp)``."""
         return self.t_start - self.ramp, self.t_end + self.ramp
 
+    def overload_window(self):
+        """The window (:attr:`window`): the engines excuse lost tracking inside it and measure the recovery after
+        it (:mod:`stjax.metrics`, ``window_*``)."""
+        return self.window
+
     @property
     def bound(self):
         """``|F_i| <= base.bound_i + |amplitude_i|`` ``(n_dof,)`` [N m]."""

@@ -36,6 +36,7 @@ from ..control.arm import arm_law
 from ..disturbances.base import CosineForm, ZeroForm
 from ..integrators import rk4_step
 from ..metrics import failure_step, finalize_status, freeze, metrics_finalize, metrics_init, metrics_update
+from ..metrics import overload_window, window_excused, window_finalize, window_init, window_update
 from ..plants.base import rigid_arm
 from ..simulate import STATUS_OK, Solution
 from ..tasks import time_derivatives
@@ -265,6 +266,9 @@ def _core(problem: Problem, opts: FastOptions):
     sincos = opts.sincos
     tau_lim = [jnp.asarray(tau_max)[i] if jnp.ndim(tau_max) else tau_max for i in range(n)]
     F = _disturbance_fn(problem.disturbance, dax, n, dtype, opts)
+    window = overload_window(problem.disturbance)  # (w0, w1): (batch,) where the disturbance is batched
+    if window is not None:
+        window = tuple(jnp.asarray(w, dtype) for w in window)
 
     def powers(sigma, lam, width):
         return st_powers_joints(sigma, lam, width, opts.exponent)
@@ -291,7 +295,7 @@ def _core(problem: Problem, opts: FastOptions):
                         loop="scan" if opts.stage_loop else None)[0]
 
     def body(carry, ref_k):
-        x, zs, m, status, fail_time, k = carry
+        x, zs, (m, wm), status, fail_time, k = carry
         t = cfg.t0 + k.astype(dtype) * h
         # A run-time 1.0 for _materialize: 0 * t is not folded (t could be inf or NaN as far as XLA knows).
         one = (1.0 + 0.0 * t) if opts.materialize else None
@@ -320,17 +324,20 @@ def _core(problem: Problem, opts: FastOptions):
         ws = jnp.broadcast_to(jnp.sqrt(_dot(dp, dp)), (B,))
         active = status == STATUS_OK
         stack = lambda xs_: jnp.stack([jnp.broadcast_to(a, (B,)) for a in xs_])  # noqa: E731
+        excused = None if window is None else window_excused(t, window, cfg)
         m = metrics_update(m, t, h, stack(r.e), ws, stack(tau), stack(tau_cmd), stack(r.sigma), stack(tau_lim),
-                           jnp.abs(zs), cfg, active)
+                           jnp.abs(zs), cfg, active, excused)
+        if window is not None:
+            wm = window_update(wm, t, h, stack(r.e), stack(tau_cmd), stack(tau_lim), window, cfg, active)
         finite, inside = state_status(list(x_new), list(z_new), cfg.state_bound)
         new_status, fail_time, keep = failure_step(status, fail_time, finite, inside, t + h)
         x_next, z_next = freeze(keep, (x_new, z_new), (x, zs))
-        return (x_next, z_next, m, new_status, fail_time, k + 1), None
+        return (x_next, z_next, (m, wm), new_status, fail_time, k + 1), None
 
-    m0 = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a[..., None], a.shape + (B,)),
-                                metrics_init(n, dtype, cfg.t0))
-    carry0 = (x0m, jnp.zeros((n, B), dtype), m0, jnp.full((B,), STATUS_OK), jnp.full((B,), jnp.inf, dtype),
-              jnp.asarray(0))
+    minor = lambda st: jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a[..., None], a.shape + (B,)), st)  # noqa: E731
+    wm0 = () if window is None else minor(window_init(n, dtype))
+    carry0 = (x0m, jnp.zeros((n, B), dtype), (minor(metrics_init(n, dtype, cfg.t0)), wm0), jnp.full((B,), STATUS_OK),
+              jnp.full((B,), jnp.inf, dtype), jnp.asarray(0))
     if opts.remat:
         r = int(opts.remat)
         if cfg.n_macro % r:
@@ -345,9 +352,11 @@ def _core(problem: Problem, opts: FastOptions):
         carry, _ = jax.lax.scan(block, carry0, blocks)
     else:
         carry, _ = jax.lax.scan(body, carry0, refs_table, unroll=opts.unroll)
-    x, zs, m, status, fail_time, _ = carry
+    x, zs, (m, wm), status, fail_time, _ = carry
     status, fail_time = finalize_status(status, fail_time, m.lost_time, joint_axis=0)
     metrics = metrics_finalize(m, h, cfg, True)
+    if window is not None:
+        metrics.update(window_finalize(wm, h, window, cfg))
     metrics = jax.tree_util.tree_map(lambda a: jnp.moveaxis(a, -1, 0), metrics)
     return Solution(metrics, status, fail_time, jnp.moveaxis(x, -1, 0), jnp.moveaxis(zs, -1, 0), None)
 

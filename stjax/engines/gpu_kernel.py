@@ -41,7 +41,7 @@ from ..disturbances.base import ZeroForm
 from ..integrators import RK4_TABLEAU, rk4_step
 from ..metrics import SHARED_FIELDS, MetricsState, failure_step, finalize_status, freeze, initial_value
 from ..metrics import metrics_finalize
-from ..metrics import metrics_update
+from ..metrics import metrics_update, overload_window
 from ..simulate import STATUS_OK, Solution
 from ..tasks import time_derivatives
 from . import cpu_fast
@@ -69,6 +69,8 @@ def supported(problem: Problem) -> tuple[bool, str]:
     if disturbance_form(d, abstract=True) is None:
         return False, (f"disturbance is {type(d).__name__}, which states no closed form the kernel evaluates "
                        "(closed_form(): a ZeroForm or a CosineForm)")
+    if overload_window(d) is not None:
+        return False, "the disturbance states an overload window (its window metrics are not in the kernel)"
     return True, ""
 
 
