@@ -9,11 +9,12 @@ the key), the same keys for every configuration (common random numbers). The law
 :func:`stjax.arm_super_twisting`, :func:`stjax.arm_conditioned_st`, implicit :func:`stjax.arm_implicit_st`,
 :func:`stjax.arm_conditioned_implicit_st`) run at the same gains: the tuned ones (``results/tuning/arm_st_default``
 at 2.5 N m, ``results/tuning/arm_cst_default`` at its own limit, 1.6 N m) and the paper's (63, 1980, 2.9). Paper's
-task, RK4 at dt = Ts = 1 ms, float64, the general engine (``backend="generic"``: the metrics below need the
-recorded trajectory, which only that engine records).
+task, RK4 at dt = Ts = 1 ms, float64, the CPU fast path (``--engine fast``, the default; ``generic`` gives the same
+to rounding).
 
-Per realisation, from the recorded trajectory (``e = q_ref - q`` at the samples, ``w0, w1`` the pulse's window
-including its ramps):
+Per realisation, from the engines' online window metrics (:mod:`stjax.metrics`, ``window_*``, which the engines add
+for a disturbance with an overload window; ``e = q_ref - q`` at the samples, ``w0, w1`` the pulse's window
+including its ramps; tests/test_window_metrics.py checks them against the recorded trajectory):
 
 * ``peak_after``: ``max_j max_{t >= w1} |e_j|`` [rad], the peak error after the pulse has ended;
 * ``recovery``: the time from ``w1`` until ``|e_j| <= 1e-3`` rad on every joint for good [s] (``inf``: not by the
@@ -21,8 +22,9 @@ including its ramps):
 * ``lost``: ``|e_j| > 0.1`` rad on some joint after the transient outside ``[w0, w1 + grace]``: before the pulse,
   or not back under the bound ``grace`` seconds after it;
 * ``iae_from_pulse``: ``int_{w0}^{H} sum_j |e_j| dt`` [rad s];
-* ``peak_during``, ``saturated_during``: the peak error and the share of samples with a saturated command inside the
-  window.
+* ``peak_during``: the peak error inside the window; ``saturated_during``: the share of the window's samples with the
+  pulsed joint's command saturated (until commit 255063d: with any joint's; the 8 s study in ``results/windup`` was
+  computed that way, from the recorded trajectory of the general engine).
 
 Results go to ``OUT/windup.json`` after every configuration (a rerun skips the configurations present, and within
 one resumes from the chunks in ``OUT/partial/``); ``OUT/pulse.png`` is one realisation (plain against conditioned,
@@ -99,37 +101,20 @@ def pulse_rate_bound(arm, task, lim, horizon=19.0, n_times=1901):
             "max_abs_Minv_along_reference": minv.tolist()}
 
 
-def _last_above(a, t, after, tol):
-    """Per row: the last time in ``t`` at or after ``after`` where ``a > tol`` (``-inf``: none)."""
-    above = (a > tol) & (t[None, :] >= after[:, None])
-    idx = np.where(above.any(1), a.shape[1] - 1 - np.argmax(above[:, ::-1], axis=1), -1)
-    return np.where(idx >= 0, t[np.maximum(idx, 0)], -np.inf)
-
-
-def realisation_metrics(tr, dists, lim, horizon, transient, grace, h=1e-3) -> dict:
-    """The per-realisation metrics of the module docstring from a chunk's recorded trajectory."""
-    t = np.asarray(tr["t"])[0]
-    e = np.abs(np.asarray(tr["q_ref"]) - np.asarray(tr["q"]))  # (B, T, n)
-    emax = e.max(-1)
-    sat = (np.abs(np.asarray(tr["tau_cmd"])) > lim).any(-1)
-    w0, w1 = (np.asarray(w) for w in dists.window)
-    inside = (t[None, :] >= w0[:, None]) & (t[None, :] <= w1[:, None])
-    after = t[None, :] >= w1[:, None]
-    out = {"peak_after": np.where(after, emax, 0.0).max(1),
-           "peak_during": np.where(inside, emax, 0.0).max(1),
-           "saturated_during": (sat & inside).sum(1) / np.maximum(inside.sum(1), 1),
-           "iae_from_pulse": h * np.where(t[None, :] >= w0[:, None], e.sum(-1), 0.0).sum(1)}
-    t_last = t[-1]
-    for name, tol in (("recovery", TOL), ("recovery_0.1", LOST_BOUND)):
-        last = _last_above(emax, t, w1, tol)
-        rec = np.where(np.isfinite(last), last + h - w1, 0.0)
-        out[name] = np.where(emax[:, -1] > tol, np.inf, rec)
-    before = (t[None, :] >= transient) & (t[None, :] < w0[:, None])
-    late = t[None, :] > (w1 + grace)[:, None]
-    out["lost"] = ((emax > LOST_BOUND) & (before | late)).any(1)
-    out["window_end"] = w1
-    out["horizon_left"] = t_last + h - w1
-    return out
+def realisation_metrics(sol, dists) -> dict:
+    """The per-realisation metrics of the module docstring from the engines' online window metrics
+    (:mod:`stjax.metrics`, ``window_*``: per joint, reduced over the joints here)."""
+    m = {k: np.asarray(v) for k, v in sol.metrics.items()}
+    joint = np.asarray(jnp.argmax(jnp.abs(dists.amplitude), -1))
+    w1 = np.asarray(dists.window[1])
+    return {"peak_after": m["window_peak_error_after"].max(-1),
+            "peak_during": m["window_peak_error_during"].max(-1),
+            "saturated_during": np.take_along_axis(m["window_saturation_fraction"], joint[:, None], -1)[:, 0],
+            "iae_from_pulse": m["window_iae_from"].sum(-1),
+            "recovery": m["window_recovery_time"].max(-1),
+            "recovery_0.1": m["window_recovery_time_to_bound"].max(-1),
+            "lost": np.asarray(sol.status) == stjax.Status.LOST_TRACKING.value,
+            "window_end": w1, "joint": joint, "duration": np.asarray(dists.duration)}
 
 
 def summarise(m: dict, status) -> dict:
@@ -165,12 +150,11 @@ def run_config(arm, task, law, g, lim, keys, args, partial: Path) -> dict:
     with Progress(len(chunks), f"{law} {lim:g} N m", initial=n_done, unit="chunk") as bar:
         for i, ks in enumerate(chunks[n_done:], start=n_done):
             d = family(ks, lim)
-            sol = stjax.simulate_batch(plant, ctrl, task, d, horizon=args.horizon, dt=1e-3, backend="generic",
-                                       record_every=1, transient_s=args.transient)
-            m = realisation_metrics(sol.trajectory, d, lim, args.horizon, args.transient, args.grace)
+            sol = stjax.simulate_batch(plant, ctrl, task, d, horizon=args.horizon, dt=1e-3, backend=args.engine,
+                                       transient_s=args.transient, window_grace_s=args.grace, recovery_tol=TOL)
+            m = realisation_metrics(sol, d)
             m["status"] = np.asarray(sol.status)
-            m["joint"] = np.asarray(jnp.argmax(jnp.abs(d.amplitude), -1))
-            m["duration"] = np.asarray(d.duration)
+            m["horizon_left"] = args.horizon - m["window_end"]
             for k, v in m.items():
                 acc.setdefault(k, []).append(np.asarray(v))
             np.savez(partial, n_chunks=i + 1, **{k: np.concatenate(v) for k, v in acc.items()})
@@ -301,6 +285,8 @@ def main(argv=None):
     p.add_argument("--limits", type=float, nargs="+", default=None, help="[N m] default: 2.5 and arm-cst's")
     p.add_argument("--gains", nargs="+", default=["tuned", "paper"], choices=["tuned", "paper"])
     p.add_argument("--laws", nargs="+", default=list(LAWS), choices=list(LAWS))
+    p.add_argument("--engine", default="fast", choices=["fast", "generic"],
+                   help="the batch engine (both compute the window metrics online; the GPU kernel refuses windows)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--figure-key", type=int, default=None, help="realisation index of pulse.png (default: chosen)")
     p.add_argument("--figures-only", action="store_true")
@@ -321,7 +307,7 @@ def main(argv=None):
     results["setting"] = {
         "command": command,
         "n": args.n, "horizon_s": args.horizon, "dt": 1e-3, "Ts": 1e-3, "integrator": "rk4", "float64": True,
-        "engine": "generic (jax.vmap of stjax.simulate, trajectories recorded)", "seed": args.seed,
+        "engine": args.engine, "metrics": "online window metrics (stjax.metrics, window_*)", "seed": args.seed,
         "family": stjax.OVERLOAD_FAMILY, "transient_s": args.transient, "grace_s": args.grace,
         "recovery_tol_rad": TOL, "lost_bound_rad": LOST_BOUND, "limits": limits,
         "machine": f"{platform.machine()} {platform.processor() or ''} {jax.devices()[0]}".strip()}
