@@ -46,6 +46,8 @@ _COMMON = {
     "refresh": 10,  # iterations (CMA-ES: generations) on one training batch
     "cma_sigma0": 0.3,
     "rs_radius": 3.0,  # random search box half-width in log space (slopes 20 e^{+-3}: 1 to 400)
+    "family": "random-phase",  # or "overload": plus one load pulse beyond the limit (docs/windup.md)
+    "window_grace_s": 2.0,  # family "overload": lost tracking excused until this long after the pulse [s]
     "init_margin": 2.0,  # the hand-grid point the tuner starts from (Levant margin m, slope)
     "init_slope": 20.0,
     "w_chattering": 0.02,  # per N m/s, against the log of the tracking aggregate (docs/tuning.md)

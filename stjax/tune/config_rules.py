@@ -202,6 +202,11 @@ _ARM = {
                     "zo", "pathwise", "mix"),
     "zo_directions": _s("zeroth-order perturbation directions", "gaussian", "orthogonal"),
     "rs_radius": _pos("random search box half-width in log space (slopes 20 e^{+-3}: 1 to 400)"),
+    "family": _s("the disturbance family of the training and held-out rollouts: the arm paper's random-phase family, "
+                 "or it plus one load pulse beyond the torque limit (stjax.random_overload_disturbance; lost "
+                 "tracking excused from the pulse to window_grace_s after it; docs/windup.md)", "random-phase",
+                 "overload"),
+    "window_grace_s": _nonneg("family = 'overload': lost tracking is excused until this long after the pulse [s]"),
     "init_margin": _f("the start's Levant margin m (k1 = 1.5 sqrt(m L), k2 = 1.1 m L); inside the Seeber-Horn "
                       f"region needs m > {_INIT_MARGIN_MIN:.4g}", _INIT_MARGIN_MIN, None, low_open=True),
     "init_slope": _f("the start's surface slope [1/s] (the parameterisation's floor is 0.1)", 0.1, None,
@@ -307,10 +312,21 @@ def _inside(key, cfg, horizon_key):
                                   f"never happens)")
 
 
+# The latest end of an overload window of stjax.OVERLOAD_FAMILY (start 2 s + duration 1 s + ramp 0.02 s) [s].
+_OVERLOAD_END_S = 3.02
+
+
 def _relations(target, cfg):
     if target in ("arm-st", "arm-cst", "arm-ist", "arm-cist"):
         _steps("train_horizon_s", cfg, "dt")
         _steps("heldout_horizon_s", cfg, "dt")
+        if cfg.get("family") == "overload":
+            end = _OVERLOAD_END_S + cfg.get("window_grace_s", 0.0)
+            for key in ("train_horizon_s", "heldout_horizon_s"):
+                if not cfg[key] > end:
+                    raise _bad(key, cfg[key], f"> {end:g} s with family = 'overload': the latest pulse ends at "
+                                              f"{_OVERLOAD_END_S:g} s and lost tracking is excused window_grace_s "
+                                              f"after it, so a shorter rollout never sees the recovery")
         tr = cfg.get("heldout_transient_s", ARM_HELDOUT_TRANSIENT_S)
         if not cfg["heldout_horizon_s"] > tr:
             raise _bad("heldout_horizon_s", cfg["heldout_horizon_s"],
@@ -365,7 +381,8 @@ def check_config(target: str, cfg: dict) -> None:
 _RELATIONS_DOC = {
     "arm-st": ["`train_horizon_s` and `heldout_horizon_s` whole numbers of `dt` steps",
                "`heldout_horizon_s > heldout_transient_s` (5 s where the key is absent): the held-out 'after "
-               "transient' metrics start there"],
+               "transient' metrics start there",
+               "with `family = 'overload'`: both horizons beyond 3.02 s (the latest pulse's end) plus `window_grace_s`"],
     "exo-istsmc": ["`Ts` a whole multiple of `dt`; `train_horizon_s` and `heldout_horizon_s` whole multiples of "
                    "`Ts`", "`transient_s` below both horizons",
                    "each fault onset range inside `[0, its horizon]`", "`sines_bound` exactly two numbers",

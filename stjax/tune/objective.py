@@ -123,7 +123,11 @@ def crn_rollouts(plant, task, designs: dict, keys, controller, disturbance, **si
 # problem's fields (plant and task by identity: a run keeps one of each), so that the tuner and both baselines
 # share one executable per shape; the problem is kept alive with its function (the key holds ids).
 def lost_mask(metrics, status):
-    """Per realisation: the status is not ok, or max |e| after the transient exceeds ``LOST_THRESHOLD`` on a joint."""
+    """Per realisation: the status is not ok, or max |e| after the transient exceeds ``LOST_THRESHOLD`` on a joint.
+    Under a disturbance with an overload window (``window_*`` metrics) only the status: the engines excuse the
+    window and its grace there (stjax.metrics), which the error's maximum cannot see."""
+    if "window_recovery_time" in metrics:
+        return status != Status.OK
     return jnp.any(metrics["max_abs_error_after_transient"] > LOST_THRESHOLD, -1) | (status != Status.OK)
 
 

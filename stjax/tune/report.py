@@ -15,7 +15,11 @@ __all__ = ["lost_tracking", "design_metrics", "check_tuned_json", "arm_st_target
 
 
 def lost_tracking(metrics: dict, status, threshold: float = LOST_TRACKING_BOUND) -> np.ndarray:
-    """Boolean per realisation: failed, or ``max_abs_error_after_transient > threshold`` on any joint."""
+    """Boolean per realisation: failed, or ``max_abs_error_after_transient > threshold`` on any joint. Under a
+    disturbance with an overload window (``window_*`` metrics) the status alone: the engines excuse the window and
+    its grace (stjax.metrics; their bound is the simulation's ``lost_tracking_bound``)."""
+    if "window_recovery_time" in metrics:
+        return np.asarray(status).reshape(-1) != Status.OK
     err = np.asarray(metrics["max_abs_error_after_transient"])
     bad = ~np.isfinite(err) | (err > threshold)
     return np.any(bad.reshape(bad.shape[0], -1), axis=1) | (np.asarray(status).reshape(-1) != Status.OK)
@@ -50,10 +54,24 @@ def design_metrics(metrics: dict, status, *, threshold: float = LOST_TRACKING_BO
         "saturation_fraction": float(np.mean(np.asarray(metrics["saturation_fraction"])[fin])) if fin.any()
         else float("nan"),
         "chattering_index": float(np.mean(chat[fin])) if fin.any() else float("nan"),
+        **_window_summary(metrics, status.size, fin),
         "max_abs_error_after_transient_p95": np.quantile(
             np.asarray(metrics["max_abs_error_after_transient"]).reshape(status.size, -1)[fin], 0.95, axis=0
         ).tolist() if fin.any() else None,
     }
+
+
+def _window_summary(metrics, n, fin) -> dict:
+    """Under an overload window: the recovery (largest over joints, ``inf`` not recovered) and the peak error after
+    the window, as medians and 95 % quantiles (order statistics) over the completed realisations; else nothing."""
+    if "window_recovery_time" not in metrics:
+        return {}
+    rec = np.asarray(metrics["window_recovery_time"]).reshape(n, -1).max(1)[fin]
+    peak = np.asarray(metrics["window_peak_error_after"]).reshape(n, -1).max(1)[fin]
+    q = lambda v, p: float(np.quantile(v, p, method="inverted_cdf")) if v.size else float("nan")  # noqa: E731
+    return {"window_recovery_p50": q(rec, 0.5), "window_recovery_p95": q(rec, 0.95),
+            "window_not_recovered": int(np.sum(~np.isfinite(rec))),
+            "window_peak_after_p50": q(peak, 0.5), "window_peak_after_p95": q(peak, 0.95)}
 
 
 _HELD_KEYS = ("iae_mean", "iae_p95", "peak_torque", "lost_tracking_rate", "chattering_index")

@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..disturbances.pulse import OVERLOAD_FAMILY, random_overload_disturbance
 from ..engines import Exponent
 from ..stability import conditioned_st_condition
 from ..stability.implicit import implicit_st_accuracy, seeber_andritsch_2025_implicit
@@ -35,7 +36,7 @@ from .problem import FunctionParameterisation, Objective, TuningProblem
 from .report import arm_cst_targets, arm_st_targets
 from .verify import certificate, family_fn, hand_grid, paper_design
 
-__all__ = ["arm_problem", "task_torque_margin", "weights_of", "ARM_PRESET_KINDS", "PLAIN_OF"]
+__all__ = ["arm_problem", "arm_family_fn", "task_torque_margin", "weights_of", "ARM_PRESET_KINDS", "PLAIN_OF"]
 
 ARM_PRESET_KINDS = ("st", "cst", "ist", "cist")  # stjax tune arm-KIND
 PLAIN_OF = {"cst": "st", "cist": "ist"}  # a conditioned law -> the plain law of the same discretisation
@@ -65,6 +66,31 @@ def _family(lim: float, n_samples: int):
     return arm, task, plant, fam, margin, need
 
 
+_OVERLOAD_FNS: dict = {}
+
+
+def arm_family_fn(cfg: dict, n_dof: int = 4):
+    """``key -> disturbance`` of a recipe's ``family``: the random-phase family (:func:`stjax.tune.verify.family_fn`),
+    or it plus one load pulse beyond the recipe's torque limit (:func:`stjax.random_overload_disturbance`,
+    ``family = "overload"``; docs/windup.md). One function object per setting, so that held-out runs share a compiled
+    chunk."""
+    if cfg.get("family", "random-phase") == "random-phase":
+        return family_fn(n_dof)
+    lim = float(cfg["torque_limit"])
+    if (n_dof, lim) not in _OVERLOAD_FNS:
+        _OVERLOAD_FNS[n_dof, lim] = lambda k: random_overload_disturbance(k, n_dof, tau_max=lim)
+    return _OVERLOAD_FNS[n_dof, lim]
+
+
+def _family_report(cfg) -> dict:
+    """``family.training`` / ``family.heldout``'s description of the recipe's family."""
+    if cfg.get("family", "random-phase") == "random-phase":
+        return dict(RANDOM_PHASE_FAMILY)
+    return {**OVERLOAD_FAMILY, "random_phase_base": dict(RANDOM_PHASE_FAMILY), "tau_max": float(cfg["torque_limit"]),
+            "window_grace_s": float(cfg["window_grace_s"]),
+            "lost_tracking": "excused from the window's start to window_grace_s after its end (stjax.metrics)"}
+
+
 def _train_backend(kind):
     """The forward engine of the training rollouts: the whole-loop GPU kernel on a GPU for the plain law (the
     zeroth-order estimator and the baselines need forward rollouts only), else the default."""
@@ -85,7 +111,8 @@ def _lst(d):
 
 def _short(m):
     keys = ("iae_mean", "iae_p50", "iae_p95", "iae_max", "lost_tracking_rate", "n_lost", "peak_torque",
-            "saturation_fraction", "chattering_index", "objective", "n_failed", "wall_s", "rollouts")
+            "saturation_fraction", "chattering_index", "objective", "n_failed", "wall_s", "rollouts",
+            "window_recovery_p50", "window_recovery_p95", "window_not_recovered", "window_peak_after_p50")
     return {k: m[k] for k in keys if k in m}
 
 
@@ -129,10 +156,12 @@ def arm_problem(cfg: dict, kind: str = "st") -> TuningProblem:
         d = arm_st_from_raw(raw, Lj)
         return {"surface_slope": np.asarray(d["surface_slope"]).tolist(), "k2_over_L": (np.asarray(d["k2"]) / L).tolist()}
 
-    prob = TuningProblem(plant, task, family_fn(plant.n_dof), controller, param.from_raw(raw0), horizon=h,
+    overload = cfg.get("family", "random-phase") == "overload"
+    extra = {"window_grace_s": float(cfg["window_grace_s"])} if overload else {}
+    prob = TuningProblem(plant, task, arm_family_fn(cfg, plant.n_dof), controller, param.from_raw(raw0), horizon=h,
                          dt=float(cfg["dt"]), objective=Objective.from_weights(weights_of(cfg)), parameterisation=param,
                          name=f"arm-{kind}", transient_s=min(5.0, h / 2), backend=_train_backend(kind),
-                         exponent=_train_exponent(kind),
+                         exponent=_train_exponent(kind), **extra,
                          info={"L": L, "fam": fam, "margin": margin, "need": need, "kind": kind,
                                "cache_key": cache_key(f"arm-{kind}", cfg, _train_backend(kind)),
                                "design_log": design_log})
@@ -209,6 +238,9 @@ def _report(ctx) -> dict:
         cert["torque_margin_along_task"] = margin.tolist()
     cert["L_source"] = ("exact worst case over the random-phase family (phase, amplitude) along the task's "
                         "reference, per joint")
+    if cfg.get("family", "random-phase") == "overload":
+        cert["L_source"] += ("; the load pulse's edges are not in L: they lie inside the excused windows, where no law "
+                             "tracks, and the certificate speaks of the recovery after them (docs/windup.md)")
     result = {
         "target": ctx.name,
         "gains": {k: np.asarray(v).tolist() for k, v in designs["tuned"].items()},
@@ -235,9 +267,9 @@ def _report(ctx) -> dict:
                           "baseline_budget": budget_b,
                           "rollout": f"one realisation x {cfg['train_horizon_s']} s at dt = {cfg['dt']} s"},
         "family": {
-            "training": {**RANDOM_PHASE_FAMILY, "seed": int(cfg["seed"]), "batch_per_iteration": int(cfg["train_batch"]),
+            "training": {**_family_report(cfg), "seed": int(cfg["seed"]), "batch_per_iteration": int(cfg["train_batch"]),
                          "horizon_s": float(cfg["train_horizon_s"])},
-            "heldout": {**RANDOM_PHASE_FAMILY, "seed": int(cfg["heldout_seed"]), "n": int(cfg["heldout_n"]),
+            "heldout": {**_family_report(cfg), "seed": int(cfg["heldout_seed"]), "n": int(cfg["heldout_n"]),
                         "horizon_s": float(cfg["heldout_horizon_s"])},
             "L_per_joint_worst": L.tolist(), "L_per_joint_nominal_F": np.asarray(fam["nominal"]).tolist(),
             "tracking_torque_max_along_task": need.tolist(),

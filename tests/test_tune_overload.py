@@ -1,0 +1,48 @@
+"""The arm recipes' ``family = "overload"`` (docs/windup.md): training and held-out rollouts on the random-phase
+family plus one load pulse beyond the limit, with lost tracking excused in the pulse's window (stjax.metrics)."""
+
+import jax
+import numpy as np
+import pytest
+
+import stjax
+from stjax.tune.run import arm_problem
+from stjax.tune import cli
+from stjax.tune.config_rules import check_config
+from stjax.tune.objective import lost_mask
+from stjax.tune.report import lost_tracking
+
+
+def _cfg(**kw):
+    return {**cli.DEFAULTS["arm-cst"], "family": "overload", "window_grace_s": 0.0, "train_horizon_s": 3.05,
+            "heldout_horizon_s": 3.05, "heldout_transient_s": 0.5, **kw}
+
+
+def test_overload_family_needs_rollouts_that_outlast_the_pulse_and_its_grace():
+    check_config("arm-cst", _cfg())
+    with pytest.raises(ValueError, match=r"train_horizon_s = 2\.0: must be > 5\.02 s with family = 'overload'"):
+        check_config("arm-cst", _cfg(train_horizon_s=2.0, window_grace_s=2.0))
+    with pytest.raises(ValueError, match='family = "sines": must be one of "random-phase", "overload"'):
+        check_config("arm-cst", _cfg(family="sines"))
+
+
+def test_lost_under_an_overload_window_is_the_engines_status_alone():
+    # A realisation far off inside its window is not lost when the engine says ok (the window excused it) ...
+    m = {"max_abs_error_after_transient": np.array([[0.5, 0.0], [0.0, 0.0]]), "window_recovery_time": np.zeros((2, 2))}
+    status = np.array([0, stjax.Status.LOST_TRACKING.value])
+    np.testing.assert_array_equal(np.asarray(lost_mask(m, status)), [False, True])
+    np.testing.assert_array_equal(lost_tracking(m, status), [False, True])
+    # ... and without a window the error's maximum still counts.
+    del m["window_recovery_time"]
+    np.testing.assert_array_equal(np.asarray(lost_mask(m, status)), [True, True])
+
+
+def test_overload_recipe_problem_draws_pulses_and_reports_the_recovery():
+    cfg = _cfg()
+    prob = arm_problem(cfg, "cst")
+    d = prob.family(jax.random.PRNGKey(0))
+    assert isinstance(d, stjax.LoadPulse) and float(np.max(np.abs(np.asarray(d.amplitude)))) > cfg["torque_limit"]
+    met = stjax.tune.evaluate(prob, prob.params(prob.raw0), n=2, key=jax.random.PRNGKey(1), horizon=3.05,
+                              transient_s=0.5)
+    assert {"window_recovery_p50", "window_peak_after_p50", "window_not_recovered"} <= set(met)
+    assert met["window_peak_after_p50"] > 0
