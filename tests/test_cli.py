@@ -74,7 +74,7 @@ def test_demo_main_job_runs_end_to_end(tmp_path, capfd):
     assert d["stages"]["exo"]["status"] == {"STSMC": "ok", "ISTSMC": "ok"}
     html = (out / "report.html").read_text()
     figs = re.findall(r"alt='([^']+)'", html)
-    # 10 PNGs: the stages' 9 and the windup study's saved one-realisation figure (results/windup/pulse.png)
+    # 10 PNGs: the stages' 9 and the windup study's saved one-realisation figure (results/windup_full/pulse.png)
     assert html.count("data:image/png;base64,") == 10 and html.count("data:image/gif;base64,") == 2, figs
     assert "arm_windup_pulse.png" in figs and (out / "arm_windup_pulse.png").read_bytes()[:4] == b"\x89PNG"
     assert "not yet in this version" not in html and "Scale: arm: PD+ and ST" in html

@@ -132,7 +132,7 @@ def stage_arm(cfg, out, say, progress="lines") -> StageResult:
     if _WINDUP_PNG.exists():  # a saved figure of the repository's study (not computed by this run)
         shutil.copyfile(_WINDUP_PNG, out / "arm_windup_pulse.png")
         figures["arm_windup_pulse.png"] = (
-            "Saved from the windup study (python -m experiments.windup, results/windup/pulse.png, docs/windup.md), "
+            "Saved from the windup study (python -m experiments.windup, results/windup_full/pulse.png, docs/windup.md), "
             "not computed by this run: one realisation of a load pulse beyond the actuator limit on one joint "
             "(grey band), plain against conditioned super-twisting at the same tuned gains; the plain integrator "
             "winds up while the actuator saturates, the conditioned one follows the torque actually applied.")
@@ -140,7 +140,7 @@ def stage_arm(cfg, out, say, progress="lines") -> StageResult:
                        "arm_certificate": ctab}, figures, data)
 
 
-_WINDUP_PNG = Path(__file__).resolve().parents[2] / "results" / "windup" / "pulse.png"
+_WINDUP_PNG = Path(__file__).resolve().parents[2] / "results" / "windup_full" / "pulse.png"
 
 
 _FRAMES = 12  # frames per GIF: pictures cost about 0.1-0.3 s per panel and frame on the matplotlib renderer
