@@ -3,7 +3,7 @@ spread across realisations against the explicit law's (exact and smoothed), and 
 
     python tuning/implicit_gradients.py --part grad --out results/tuning/implicit_gradients \
         [--front results/tuning/implicit_vs_explicit_full/implicit_vs_explicit.json] [--batch 32] [--horizon 2]
-    python tuning/implicit_gradients.py --part tune --out results/tuning/implicit_gradients
+    python tuning/implicit_gradients.py --part tune --out results/tuning/implicit_gradients [--seed S]
     python tuning/implicit_gradients.py --part plot --out results/tuning/implicit_gradients
 
 ``grad`` (``gradients.json``): for four designs -- the paper's gains (63, 1980, 2.9), the tuner's start (the hand-grid
@@ -260,6 +260,15 @@ def part_tune(args, out):
         "pathwise-small-step": dict(method="pathwise", iterations=260, key=key,
                                     options={"learning_rate": 0.05, "lr_final": 0.01, "refresh": 10}),
     }
+    if args.seed:  # another training seed: the same runs under new names (the held-out keys stay the same)
+        key = jax.random.PRNGKey(args.seed)
+        runs = {f"{n}@seed{args.seed}": {**r, "key": jax.random.fold_in(key, 7) if r["method"] == "cma-es" else key,
+                                          "options": {**r["options"], **({"seed": args.seed} if r["method"] == "cma-es"
+                                                                         else {})},
+                                          **({"after": (f"{r['after'][0]}@seed{args.seed}", r["after"][1])}
+                                             if "after" in r else {})}
+                for n, r in runs.items()}
+        args.methods = [f"{n}@seed{args.seed}" for n in args.methods]
     res.update({"problem": "stjax.tune.preset('arm-ist') at the recipe's defaults (2 s rollouts, w_chattering 0.02)",
                 "batch": base["batch"], "heldout": {"seed": HELDOUT_SEED, "n_final": HELDOUT_N, "n_curve": CURVE_N,
                                                     "horizon_s": HELDOUT_H, "transient_s": HELDOUT_TR}})
@@ -335,6 +344,18 @@ def summarise_tune(res):
             s[name]["first_rollouts_at_or_below_cma_es_end_on_curve_set"] = min(hit) if hit else None
     s["goal_met"] = any(s.get(n, {}).get("within_one_third") and s.get(n, {}).get("reaches_cma_es")
                         for n in GRADIENT_RUNS)
+    # Per training seed (--seed): pathwise with the small step against CMA-ES at its full budget, both held out on
+    # the same 256.
+    seeds = sorted({int(n.split("@seed")[1]) for n in runs if "@seed" in n})
+    s["per_seed"] = {}
+    for sd in [0] + seeds:
+        suf = f"@seed{sd}" if sd else ""
+        cm, pw = runs.get("cma-es" + suf, {}), runs.get("pathwise-small-step" + suf, {})
+        if "final" in cm and "final" in pw:
+            s["per_seed"][str(sd)] = {"cma_es": cm["final"]["objective"], "cma_es_rollouts": cm["rollouts"],
+                                      "pathwise_small_step": pw["final"]["objective"], "pathwise_rollouts": pw["rollouts"],
+                                      "pathwise_reaches_cma_es": pw["final"]["objective"] <= cm["final"]["objective"],
+                                      "within_one_third": pw["rollouts"] <= cm["rollouts"] / 3}
     res["summary"] = s
 
 
@@ -403,6 +424,8 @@ def plot(out):
         colors = {"cma-es": "C0", "pathwise": "C3", "mixed": "C2", "zo-adam_front": "C1", "cma-es+pathwise": "C4",
                   "cma-es@2080+pathwise": "C5", "pathwise-small-step": "C6"}
         for name, r in res["runs"].items():
+            if "@seed" in name:  # other training seeds: in the summary (per_seed), not drawn
+                continue
             c = colors.get(name, "k")
             if "history" in r:
                 h = r["history"]
@@ -441,6 +464,9 @@ def main():
     p.add_argument("--methods", nargs="+", default=["pathwise", "cma-es", "mixed"])
     p.add_argument("--pw-iterations", type=int, default=60)
     p.add_argument("--mixed-iterations", type=int, default=18)
+    p.add_argument("--seed", type=int, default=0,
+                   help="--part tune: the training seed (0: the runs as first recorded; s > 0: the same runs named "
+                        "NAME@seedS, with PRNGKey(s) for the batches and CMA-ES's seed s)")
     args = p.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
