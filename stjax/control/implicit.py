@@ -160,8 +160,8 @@ def _warn_slope(where: str, slope, Ts) -> None:
     if np.any(st > 0.5):
         j = int(np.argmax(st))
         warnings.warn(f"{where}: slope * Ts = {float(np.ravel(st)[j]):.3g} > 1/2 (entry {j}): with the acceleration "
-                      f"held over a sample the implicit law's deadbeat branch is unstable there (docs/control_laws.md); "
-                      f"lower the slope or Ts.", RuntimeWarning, stacklevel=3)
+                      f"held over a sample the implicit law's deadbeat branch is unstable there and the late |sigma| "
+                      f"leaves L T^2 (docs/control_laws.md); lower the slope or Ts.", RuntimeWarning, stacklevel=3)
 
 
 def _check_Ts(where, Ts):
