@@ -56,6 +56,8 @@ def plot(res, path):
         a.set_yticks(range(len(names)))
         a.set_yticklabels(names if a is ax[0] else [""] * len(names), fontsize=8)
         a.set_title(title, fontsize=9)
+        if key == "iae_mean":
+            a.set_xscale("log")
         a.grid(alpha=0.3, axis="x")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
