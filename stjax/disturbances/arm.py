@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._types import ArrayLike, Float, JointVector
+from ..papers import ARM_F_AMPLITUDE, ARM_F_OMEGA, ARM_F_Q_GAIN, ARM_F_QD_GAIN
 from .base import CosineForm, Disturbance
 
 if TYPE_CHECKING:  # annotation only: disturbances sit beside the plants, not above them
@@ -27,6 +28,7 @@ __all__ = [
     "SumDisturbance",
     "arm_paper_disturbance",
     "random_cosine_disturbance",
+    "random_phase_disturbance",
     "random_sum_of_sines",
     "perturb_arm",
     "sample_initial_state",
@@ -163,3 +165,18 @@ def sample_initial_state(key, x0, *, q_std=0.0, qd_std=0.0, n_dof=None):
     dq = q_std * jax.random.normal(k1, (n,), x0.dtype)
     dqd = qd_std * jax.random.normal(k2, (n,), x0.dtype)
     return x0.at[:n].add(dq).at[n : 2 * n].add(dqd)
+
+
+def random_phase_disturbance(key, n_dof: int = 4, *, max_amplitude=ARM_F_AMPLITUDE, omega=ARM_F_OMEGA,
+                             q_gain=ARM_F_Q_GAIN, qd_gain=ARM_F_QD_GAIN, dtype=None):
+    """One member of the random-phase family (:mod:`stjax.tune.family`): ``phi ~ U[0, 2 pi)``,
+    ``A ~ U[0, max_amplitude]`` per joint, the paper's frequency 2 rad/s and couplings 0.5, 0.2.
+
+    ``jax.vmap(random_phase_disturbance)(keys)`` is a batch; the result is a :class:`stjax.CosineStateDisturbance`.
+    """
+    if not np.all(np.asarray(max_amplitude) >= 0):
+        raise ValueError(f"random_phase_disturbance: `max_amplitude` must be >= 0, got {max_amplitude}.")
+    return random_cosine_disturbance(
+        key, n_dof, amplitude=(0.0, max_amplitude), omega=(omega, omega), phase=(0.0, 2 * np.pi),
+        q_gain=(q_gain, q_gain), qd_gain=(qd_gain, qd_gain), dtype=dtype,
+    )

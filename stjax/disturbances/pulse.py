@@ -35,8 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._types import Float, JointVector, PRNGKeyArray, Scalar
-from ..papers import ARM_F_AMPLITUDE, ARM_F_OMEGA, ARM_F_Q_GAIN, ARM_F_QD_GAIN
-from .arm import random_cosine_disturbance
+from .arm import random_phase_disturbance
 from .base import Disturbance
 
 __all__ = ["LoadPulse", "random_overload_disturbance", "OVERLOAD_FAMILY"]
@@ -115,12 +114,6 @@ class LoadPulse(Disturbance):
         return jnp.pi * jnp.abs(self.amplitude) / (2.0 * self.ramp)
 
 
-def _random_phase(key, n_dof, dtype):
-    return random_cosine_disturbance(
-        key, n_dof, amplitude=(0.0, ARM_F_AMPLITUDE), omega=(ARM_F_OMEGA, ARM_F_OMEGA), phase=(0.0, 2 * np.pi),
-        q_gain=(ARM_F_Q_GAIN, ARM_F_Q_GAIN), qd_gain=(ARM_F_QD_GAIN, ARM_F_QD_GAIN), dtype=dtype)
-
-
 def random_overload_disturbance(
     key: PRNGKeyArray,
     n_dof: int = 4,
@@ -153,7 +146,7 @@ def random_overload_disturbance(
                          f"edge ({ramp} s) after t = 0.")
     dtype = dtype or jnp.zeros(()).dtype
     kb, kj, ks, ke, kt, kd = jax.random.split(key, 6)
-    base_d = _random_phase(kb, n_dof, dtype) if base is None else base(kb)
+    base_d = random_phase_disturbance(kb, n_dof, dtype=dtype) if base is None else base(kb)
     joint = jax.random.randint(kj, (), 0, n_dof)
     sign = jnp.where(jax.random.bernoulli(ks), 1.0, -1.0).astype(dtype)
     lim = jnp.broadcast_to(jnp.asarray(tau_max, dtype), (n_dof,))

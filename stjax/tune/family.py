@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..disturbances import random_cosine_disturbance
+from ..disturbances.arm import random_phase_disturbance
 from ..plants.manipulator import mass_matrix
 from ..stability import arm_perturbation_derivative
 from ..tasks import time_derivatives
@@ -47,21 +47,6 @@ RANDOM_PHASE_FAMILY = {
     "phase": [0.0, 2 * np.pi],
     "amplitude": [0.0, 0.8],
 }
-
-
-def random_phase_disturbance(key, n_dof: int = 4, *, max_amplitude=0.8, omega=2.0, q_gain=0.5, qd_gain=0.2,
-                             dtype=None):
-    """One member of the random-phase family (see the module docstring): ``phi ~ U[0, 2 pi)``,
-    ``A ~ U[0, max_amplitude]`` per joint, the paper's frequency 2 rad/s and couplings 0.5, 0.2.
-
-    ``jax.vmap(random_phase_disturbance)(keys)`` is a batch; the result is a :class:`stjax.CosineStateDisturbance`.
-    """
-    if not np.all(np.asarray(max_amplitude) >= 0):
-        raise ValueError(f"random_phase_disturbance: `max_amplitude` must be >= 0, got {max_amplitude}.")
-    return random_cosine_disturbance(
-        key, n_dof, amplitude=(0.0, max_amplitude), omega=(omega, omega), phase=(0.0, 2 * np.pi),
-        q_gain=(q_gain, q_gain), qd_gain=(qd_gain, qd_gain), dtype=dtype,
-    )
 
 
 def _minv_and_rate(arm, q, qd):
