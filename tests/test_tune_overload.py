@@ -1,5 +1,6 @@
 """The arm recipes' ``family = "overload"`` (docs/windup.md): training and held-out rollouts on the random-phase
-family plus one load pulse beyond the limit, with lost tracking excused in the pulse's window (stjax.metrics)."""
+family plus one load pulse beyond the limit, with lost tracking excused in the pulse's window (stjax.metrics). The
+end-to-end check (the recipe's problem through stjax.tune.evaluate) compiles a 3 s loop: slow group."""
 
 import jax
 import numpy as np
@@ -37,6 +38,7 @@ def test_lost_under_an_overload_window_is_the_engines_status_alone():
     np.testing.assert_array_equal(np.asarray(lost_mask(m, status)), [True, True])
 
 
+@pytest.mark.slow
 def test_overload_recipe_problem_draws_pulses_and_reports_the_recovery():
     cfg = _cfg()
     prob = arm_problem(cfg, "cst")
