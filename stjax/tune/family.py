@@ -66,7 +66,9 @@ def family_rate_bound(arm, task, *, horizon=19.0, n_times=1901, max_amplitude=0.
     ``F = -0.8 cos(2t + 0.5 q + 0.2 qd)`` (phase 0, amplitude ``max_amplitude``).
     """
     ts = jnp.linspace(0.0, horizon, n_times)
-    refs = jax.vmap(lambda t: time_derivatives(task, t, 2))(ts)
+    # Compiled, every step: op by op, this set-up dispatched about 120 small XLA compilations (12.7 s of a GPU run's
+    # 15 s set-up, results/tuning/gpu_check_h100).
+    refs = jax.jit(jax.vmap(lambda t: time_derivatives(task, t, 2)))(ts)
     q, qd, qdd = refs[:, 0], refs[:, 1], refs[:, 2]
 
     def worst_at(q, qd, qdd):
@@ -76,8 +78,8 @@ def family_rate_bound(arm, task, *, horizon=19.0, n_times=1901, max_amplitude=0.
 
     worst_t = jax.jit(jax.vmap(worst_at))(q, qd, qdd)
     key = jax.random.PRNGKey(0) if key is None else key
-    dists = jax.vmap(lambda k: random_phase_disturbance(k, arm.n_dof, max_amplitude=max_amplitude, omega=omega,
-                                                        q_gain=q_gain, qd_gain=qd_gain))(
+    dists = jax.jit(jax.vmap(lambda k: random_phase_disturbance(k, arm.n_dof, max_amplitude=max_amplitude, omega=omega,
+                                                                q_gain=q_gain, qd_gain=qd_gain)))(
         jax.random.split(key, max(n_samples, 1)))
 
     def one(F):

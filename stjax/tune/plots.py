@@ -13,7 +13,13 @@ from .objective import _controller
 __all__ = ["plot_report"]
 
 
-def plot_report(result, out, plant, task, designs, kind_of, hkey, iae_arrays):
+def _on_cpu(tree):
+    """``tree`` with its JAX arrays moved to the host CPU (other leaves as they are: Python numbers stay static)."""
+    cpu = jax.devices("cpu")[0]
+    return jax.tree_util.tree_map(lambda x: jax.device_put(x, cpu) if isinstance(x, jax.Array) else x, tree)
+
+
+def plot_report(result, out, plant, task, designs, kind_of, hkey, iae_arrays, family=None):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -66,12 +72,17 @@ def plot_report(result, out, plant, task, designs, kind_of, hkey, iae_arrays):
     ax.set_ylabel("held-out mean IAE [rad s]"); ax.legend(fontsize=7); fig.tight_layout()
     fig.savefig(out / "pareto.png", dpi=120); plt.close(fig)
 
-    # before/after on one held-out realisation
-    dist = random_phase_disturbance(jax.random.fold_in(hkey, 0), plant.n_dof)
+    # before/after on one held-out realisation of the run's family. One realisation's 19 s loop is sequential
+    # work: on the host CPU, where a GPU run's figures phase spent about 20 of its 25 s running it on the GPU
+    # (results/tuning/gpu_check_h100, not re-measured there since).
+    fam = family or (lambda k: random_phase_disturbance(k, plant.n_dof))
+    dist = fam(jax.random.fold_in(hkey, 0))
     fig, axs = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
     for name in ("paper", "tuned"):
         c = _controller(plant.arm, designs[name], kind_of[name], plant.tau_max, None)
-        sol = simulate(plant, c, task, dist, horizon=result["heldout"]["horizon_s"], dt=1e-3, record_every=10)
+        with jax.default_device(jax.devices("cpu")[0]):
+            sol = simulate(*_on_cpu((plant, c, task, dist)), horizon=result["heldout"]["horizon_s"], dt=1e-3,
+                           record_every=10)
         tr = sol.trajectory
         t = np.asarray(tr["t"])
         e = np.asarray(tr["q_ref"]) - np.asarray(tr["q"])

@@ -49,7 +49,7 @@ def task_torque_margin(arm, task, tau_max, f_max=0.8, horizon=19.0, n_times=1901
     nominal tracking torque ``tau* = M qdd* + C qd* + G + B qd*`` and the disturbance bound."""
     ts = jnp.linspace(0.0, horizon, n_times)
     r = jax.jit(jax.vmap(lambda t: time_derivatives(task, t, 2)))(ts)
-    tau = jax.vmap(lambda a, b, c: inverse_dynamics(arm, a, b, c))(r[:, 0], r[:, 1], r[:, 2])
+    tau = jax.jit(jax.vmap(lambda a, b, c: inverse_dynamics(arm, a, b, c)))(r[:, 0], r[:, 1], r[:, 2])
     need = np.abs(np.asarray(tau)).max(0)
     return np.asarray(tau_max) - need - f_max, need
 
@@ -298,7 +298,7 @@ def _plot(ctx, result):
     kind_of = {k: v[2]["kind"] for k, v in ctx.designs.items()}
     P = ctx.problem
     plot_report(result, ctx.out, P.plant, P.task, designs, kind_of, jax.random.PRNGKey(int(ctx.cfg["heldout_seed"])),
-                ctx.iae)
+                ctx.iae, family=P.family)
 
 
 for _kind in ARM_PRESET_KINDS:
