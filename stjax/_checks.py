@@ -8,6 +8,8 @@ values pass through :func:`concrete` unchecked.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from typing import NamedTuple
 
 import numpy as np
@@ -205,3 +207,23 @@ def sampled_pd_check(kp, kv, m_min, Ts, *, raise_on_unstable=False) -> SampledLo
         if raise_on_unstable:
             raise ValueError(msg)
     return SampledLoopReport(stable, rho, rho_j, ratio, ts_max, worst, msg)
+
+
+def caller_stacklevel() -> int:
+    """The ``stacklevel`` of :func:`warnings.warn` that names the first frame outside stjax, equinox and jax (the
+    user's call), counted from the function that calls this one."""
+    import sys
+
+    prefixes = tuple(str(Path(m.__file__).resolve().parent) for m in _library_modules())
+    frame, level = sys._getframe(1), 1
+    while frame is not None and str(Path(frame.f_code.co_filename).resolve()).startswith(prefixes):
+        frame, level = frame.f_back, level + 1
+    return level
+
+
+def _library_modules():
+    import equinox
+    import jax
+
+    import stjax
+    return (stjax, equinox, jax)

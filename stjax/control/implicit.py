@@ -46,7 +46,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from .._checks import check_gain, concrete
+from .._checks import caller_stacklevel, check_gain, concrete
 from .._math import sign
 from .._types import JointGain
 from ..plants.exoskeleton import ExoskeletonParams
@@ -161,7 +161,8 @@ def _warn_slope(where: str, slope, Ts) -> None:
         j = int(np.argmax(st))
         warnings.warn(f"{where}: slope * Ts = {float(np.ravel(st)[j]):.3g} > 1/2 (entry {j}): with the acceleration "
                       f"held over a sample the implicit law's deadbeat branch is unstable there and the late |sigma| "
-                      f"leaves L T^2 (docs/control_laws.md); lower the slope or Ts.", RuntimeWarning, stacklevel=3)
+                      f"leaves L T^2 (docs/control_laws.md); lower the slope or Ts.", RuntimeWarning,
+                      stacklevel=caller_stacklevel())
 
 
 def _check_Ts(where, Ts):

@@ -149,8 +149,12 @@ def arm_problem(cfg: dict, kind: str = "st") -> TuningProblem:
     h = float(cfg["train_horizon_s"])
     dt = float(cfg["dt"])
 
-    def controller(p, smooth_width=None):
-        return _controller(arm, p, kind, plant.tau_max, smooth_width, Ts=dt)
+    if kind in ("ist", "cist"):  # nothing to smooth (the input is continuous in sigma): the tuner sees an exact law
+        def controller(p):
+            return _controller(arm, p, kind, plant.tau_max, None, Ts=dt)
+    else:
+        def controller(p, smooth_width=None):
+            return _controller(arm, p, kind, plant.tau_max, smooth_width, Ts=dt)
 
     def design_log(raw):
         d = arm_st_from_raw(raw, Lj)

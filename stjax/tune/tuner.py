@@ -424,7 +424,8 @@ def _gradient_loop(problem, method, iterations, batch, key, opts, raw0, devs, ti
             g_p, v_p, info_p = jax.block_until_ready(exe(*args))
             timings.entry(phase)["run_s"] += time.perf_counter() - t1
             log["dropped"] = float(info_p["dropped"])
-            log["smooth_width"] = width
+            if problem.smoothable:  # a law without a smoothed form ran exact: no width to log
+                log["smooth_width"] = width
             log.setdefault("objective", float(info_p["objective"]))
             rollouts += batch
             g = g_p if est == "pathwise" else mixed_grad(g_z, v_z, g_p, v_p)
