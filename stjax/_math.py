@@ -49,6 +49,21 @@ def smooth_sig(x, p, eps):
     return x * (x * x + eps * eps) ** ((p - 1.0) / 2.0)
 
 
+@jax.custom_jvp
+def _sqrt_sig(s):
+    """``sign(s) sqrt(|s|)``: ``sig(s, 1/2)`` by ``sqrt``, with :func:`sig`'s derivative (0 at ``s = 0``, where
+    ``sqrt``'s own gives 0 * inf = NaN: the loops start on the reference, at sigma = 0 exactly)."""
+    return sign(s) * jnp.sqrt(jnp.abs(s))
+
+
+@_sqrt_sig.defjvp
+def _sqrt_sig_jvp(primals, tangents):
+    (s,), (ds,) = primals, tangents
+    nonzero = s != 0
+    d = jnp.where(nonzero, 0.5 / jnp.sqrt(jnp.where(nonzero, jnp.abs(s), 1.0)), 0.0)
+    return _sqrt_sig(s), d * ds
+
+
 def st_powers(s, lam, width=None, classic=False):
     """The generalised super-twisting powers ``(sig(s, 1 + lam), sig(s, 1 + 2 lam))`` (Levant 1993; the
     exoskeleton paper's eqs. 6-9), or their smooth surrogates of ``width``. Element-wise: ``s`` may be a vector of
@@ -61,7 +76,7 @@ def st_powers(s, lam, width=None, classic=False):
     if width is not None:
         return smooth_sig(s, p1, width), smooth_sig(s, p2, width)
     if classic:
-        return sign(s) * jnp.sqrt(jnp.abs(s)), sign(s)
+        return _sqrt_sig(s), sign(s)
     return sig(s, p1), sig(s, p2)
 
 

@@ -3,6 +3,7 @@ excuse lost tracking inside it and measure the recovery after it (``window_*`` m
 against the same quantities computed in numpy from the recorded trajectory of the general engine."""
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -64,11 +65,38 @@ def test_window_metrics_and_excused_loss_match_the_recorded_trajectory():
     assert (raw & ~np.isfinite(first)).any()
 
 
-def test_gpu_kernel_refuses_an_overload_window_with_the_reason():
+class _Opaque(stjax.Disturbance):
+    """A manipulator disturbance that states no closed form."""
+
+    def __call__(self, t, q, qd):
+        return 0.0 * q
+
+    @property
+    def bound(self):
+        return np.zeros(4)
+
+
+def test_gpu_kernel_takes_a_pulse_over_a_closed_form_and_refuses_one_over_an_opaque_base():
     plant, c, task, d = _setting(2)
-    ok, why = stjax.engines.ENGINES["pallas"].supported(
-        stjax.engines.make_problem(plant, c, task, d, horizon=0.01, dt=H))
-    assert not ok and ("closed form" in why or "overload window" in why)
+    kernel = stjax.engines.ENGINES["pallas"]
+    ok, _ = kernel.supported(stjax.engines.make_problem(plant, c, task, d, horizon=0.01, dt=H))
+    assert ok
+    opaque = stjax.LoadPulse(_Opaque(), jnp.array([1.8, 0.0, 0.0, 0.0]), 0.1, 0.2, 0.02)
+    ok, why = kernel.supported(stjax.engines.make_problem(plant, c, task, opaque, in_axes=(None, None, None, None),
+                                                          batch_size=1, horizon=0.01, dt=H))
+    assert not ok and "closed form" in why
+
+
+def test_sqrt_signed_power_has_a_finite_derivative_at_zero():
+    # The kernel's sig(s, 1/2) by sqrt (stjax._math.st_powers, classic): derivative 0 at s = 0 as stjax._math.sig's
+    # (sqrt's own gave NaN tangents through the kernel from the default start, where sigma = 0 exactly).
+    from stjax._math import sig, st_powers
+
+    d0 = jax.jvp(lambda s: st_powers(s, -0.5, classic=True)[0], (0.0,), (1.0,))[1]
+    assert float(d0) == 0.0
+    for s in (-2.0, -1e-6, 3e-4, 5.0):
+        np.testing.assert_allclose(jax.grad(lambda x: st_powers(x, -0.5, classic=True)[0])(s),
+                                   jax.grad(lambda x: sig(x, 0.5))(s), rtol=1e-12)
 
 
 def test_a_disturbance_without_a_window_adds_no_window_metrics(arm):

@@ -80,8 +80,9 @@ def test_conditioned_integrator_stays_bounded_through_a_pulse_while_the_plain_on
 
 
 @pytest.mark.slow
-def test_fast_path_runs_the_overload_family_as_the_general_engine():
-    # The fast path evaluates a LoadPulse through its per-realisation call of the disturbance (no closed form).
+def test_fast_path_and_kernel_run_the_overload_family_as_the_general_engine():
+    # The fast path evaluates a LoadPulse through its per-realisation call of the disturbance; the GPU kernel (here
+    # interpreted) by its closed form (PulseForm), with the window metrics in its registers.
     arm = stjax.anthropomorphic_arm()
     task = stjax.arm_paper_task(arm)
     plant = stjax.ManipulatorPlant(arm, tau_max=np.full(4, LIM))
@@ -89,16 +90,42 @@ def test_fast_path_runs_the_overload_family_as_the_general_engine():
     d = jax.vmap(lambda k: stjax.random_overload_disturbance(k, tau_max=LIM, start=(0.05, 0.1), duration=(0.1, 0.2)))(
         keys)
     c = stjax.arm_super_twisting(arm)
-    sols = [stjax.simulate_batch(plant, c, task, d, horizon=0.3, dt=1e-3, backend=b, transient_s=0.1)
-            for b in ("generic", "fast")]
+    sols = [stjax.simulate_batch(plant, c, task, d, horizon=0.3, dt=1e-3, backend=b, transient_s=0.1,
+                                 **({"interpret": True} if b == "pallas" else {})) for b in ("generic", "fast", "pallas")]
     assert float(np.asarray(sols[0].metrics["saturation_fraction"]).max()) > 0.3  # the pulse overloads
-    x0, x1 = (np.asarray(s.final_state) for s in sols)
-    np.testing.assert_allclose(x1, x0, rtol=0, atol=1e-9 * np.abs(x0).max())
-    np.testing.assert_allclose(np.asarray(sols[1].metrics["iae_integral"]), np.asarray(sols[0].metrics["iae_integral"]),
-                               rtol=1e-9)
-    # The window metrics (stjax.metrics, window_*) and the excused loss of track agree as well.
-    for k in ("window_peak_error_after", "window_peak_error_during", "window_iae_from", "window_saturation_fraction",
-              "window_recovery_time", "window_recovery_time_to_bound"):
-        np.testing.assert_allclose(np.asarray(sols[1].metrics[k]), np.asarray(sols[0].metrics[k]), rtol=1e-9,
-                                   atol=1e-12, err_msg=k)
-    np.testing.assert_array_equal(np.asarray(sols[1].status), np.asarray(sols[0].status))
+    x0 = np.asarray(sols[0].final_state)
+    for sol in sols[1:]:
+        np.testing.assert_allclose(np.asarray(sol.final_state), x0, rtol=0, atol=1e-9 * np.abs(x0).max())
+        np.testing.assert_allclose(np.asarray(sol.metrics["iae_integral"]),
+                                   np.asarray(sols[0].metrics["iae_integral"]), rtol=1e-9)
+        # The window metrics (stjax.metrics, window_*) and the excused loss of track agree as well.
+        for k in ("window_peak_error_after", "window_peak_error_during", "window_iae_from",
+                  "window_saturation_fraction", "window_recovery_time", "window_recovery_time_to_bound"):
+            np.testing.assert_allclose(np.asarray(sol.metrics[k]), np.asarray(sols[0].metrics[k]), rtol=1e-9,
+                                       atol=1e-12, err_msg=k)
+        np.testing.assert_array_equal(np.asarray(sol.status), np.asarray(sols[0].status))
+
+
+@pytest.mark.slow
+def test_kernel_tangents_through_a_pulse_from_the_default_start_match_the_general_engine():
+    # From the default start (on the reference: sigma = 0 exactly at t0) the kernel's sqrt form of sig(s, 1/2) once
+    # gave NaN tangents; with the pulse's closed form and window metrics in the kernel, jvp wrt k2 against the
+    # general engine's.
+    arm = stjax.anthropomorphic_arm()
+    task = stjax.arm_paper_task(arm)
+    plant = stjax.ManipulatorPlant(arm, tau_max=np.full(4, LIM))
+    d = jax.vmap(lambda k: stjax.random_overload_disturbance(k, tau_max=LIM, start=(0.05, 0.1), duration=(0.05, 0.1)))(
+        jax.random.split(jax.random.PRNGKey(5), 2))
+    k1, slope = np.array([23.4, 79.9, 103.7, 118.2]), np.array([718.3, 497.4, 505.0, 543.1])
+
+    def f(k2, backend):
+        c = stjax.arm_conditioned_st(arm, k1=k1, k2=k2, slope=slope, tau_max=LIM)
+        s = stjax.simulate_batch(plant, c, task, d, horizon=0.2, dt=1e-3, backend=backend, transient_s=0.05,
+                                 **({"interpret": True} if backend == "pallas" else {}))
+        return jnp.stack([s.metrics["window_iae_from"].sum(-1).mean(), s.metrics["iae_integral"].sum(-1).mean()])
+
+    k2 = jnp.array([258.5, 2351.7, 4317.9, 5449.3])
+    (v_g, t_g), (v_k, t_k) = (jax.jvp(lambda k: f(k, b), (k2,), (jnp.ones(4),)) for b in ("generic", "pallas"))
+    np.testing.assert_allclose(v_k, v_g, rtol=1e-10)
+    assert np.all(np.abs(np.asarray(t_g)) > 0)
+    np.testing.assert_allclose(t_k, t_g, rtol=1e-8)

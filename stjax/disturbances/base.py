@@ -35,7 +35,7 @@ import jax.numpy as jnp
 
 from .._types import Array, Float
 
-__all__ = ["Disturbance", "ExoDisturbanceTerms", "NoDisturbance", "ZeroForm", "CosineForm"]
+__all__ = ["Disturbance", "ExoDisturbanceTerms", "NoDisturbance", "ZeroForm", "CosineForm", "PulseForm"]
 
 
 class ZeroForm(NamedTuple):
@@ -55,13 +55,27 @@ class CosineForm(NamedTuple):
     phase: Any
 
 
+class PulseForm(NamedTuple):
+    """The closed form ``F_i = base_i + amplitude_i p(t)`` [N m] of a load pulse (:class:`~stjax.LoadPulse`):
+    ``base`` a :class:`ZeroForm` or :class:`CosineForm`, ``p`` :func:`stjax.disturbances.pulse.pulse_profile` of
+    ``t_start``, ``duration`` and ``ramp`` [s]; ``amplitude`` ``(n_dof,)`` [N m] (a leading batch axis where the
+    disturbance is batched, as every field). Its overload window is ``(t_start - ramp, t_start + duration + ramp)``.
+    The GPU kernel evaluates it, and computes the window metrics from its fields."""
+
+    base: Any
+    amplitude: Any
+    t_start: Any
+    duration: Any
+    ramp: Any
+
+
 class Disturbance(eqx.Module):
     """Base class of every disturbance: ``__call__`` with the plant's signature (see the module docstring)."""
 
     def __call__(self, t, *state):
         raise NotImplementedError
 
-    def closed_form(self) -> ZeroForm | CosineForm | None:
+    def closed_form(self) -> ZeroForm | CosineForm | PulseForm | None:
         """This disturbance as one of the closed forms the batch engines evaluate per joint, from its fields (also
         on a batched disturbance, outside ``vmap``: return fields or element-wise expressions of them); ``None``:
         none (module docstring)."""

@@ -36,9 +36,9 @@ import numpy as np
 
 from .._types import Float, JointVector, PRNGKeyArray, Scalar
 from .arm import random_phase_disturbance
-from .base import Disturbance
+from .base import CosineForm, Disturbance, PulseForm, ZeroForm
 
-__all__ = ["LoadPulse", "random_overload_disturbance", "OVERLOAD_FAMILY"]
+__all__ = ["LoadPulse", "random_overload_disturbance", "pulse_profile", "OVERLOAD_FAMILY"]
 
 # The family's defaults, in words and numbers (written into study reports).
 OVERLOAD_FAMILY = {
@@ -53,9 +53,17 @@ OVERLOAD_FAMILY = {
 }
 
 
-def _edge(x):
+def _edge(x, cos=jnp.cos):
     """``r(x)``: 0 below 0, half cosine on (0, 1), 1 above (C^1; gradient-safe, the clip keeps cos finite)."""
-    return 0.5 * (1.0 - jnp.cos(jnp.pi * jnp.clip(x, 0.0, 1.0)))
+    return 0.5 * (1.0 - cos(jnp.pi * jnp.clip(x, 0.0, 1.0)))
+
+
+def pulse_profile(t, t_start, duration, ramp, cos=jnp.cos):
+    """``p(t)`` in [0, 1] (module docstring): 1 on the plateau ``[t_start, t_start + duration]``, half-cosine edges
+    ``ramp`` long outside it, 0 elsewhere. The one definition: :class:`LoadPulse` and the GPU kernel (with its own
+    ``cos``) evaluate it."""
+    t_end = t_start + duration
+    return _edge((t - t_start + ramp) / ramp, cos) * _edge((t_end + ramp - t) / ramp, cos)
 
 
 class LoadPulse(Disturbance):
@@ -77,8 +85,7 @@ class LoadPulse(Disturbance):
 
     def profile(self, t):
         """``p(t)`` in [0, 1]: 1 on the plateau, 0 outside the window."""
-        t_end = self.t_start + self.duration
-        return _edge((t - self.t_start + self.ramp) / self.ramp) * _edge((t_end + self.ramp - t) / self.ramp)
+        return pulse_profile(t, self.t_start, self.duration, self.ramp)
 
     def pulse(self, t):
         """The pulse alone, ``amplitude * p(t)`` ``(n_dof,)`` [N m]."""
@@ -96,6 +103,14 @@ class LoadPulse(Disturbance):
     def window(self):
         """``(begin, end)`` [s] where the pulse is non-zero: ``(t_start - ramp, t_start + duration + ramp)``."""
         return self.t_start - self.ramp, self.t_end + self.ramp
+
+    def closed_form(self):
+        """A :class:`~stjax.disturbances.base.PulseForm` over the base's closed form, or ``None`` if the base has none
+        (or is itself a pulse)."""
+        b = self.base.closed_form() if isinstance(self.base, Disturbance) else None
+        if not isinstance(b, (ZeroForm, CosineForm)):
+            return None
+        return PulseForm(b, self.amplitude, self.t_start, self.duration, self.ramp)
 
     def overload_window(self):
         """The window (:attr:`window`): the engines excuse lost tracking inside it and measure the recovery after

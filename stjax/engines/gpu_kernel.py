@@ -37,11 +37,13 @@ import numpy as np
 from .._math import st_powers
 from ..closed_loop import hold_update, saturate, state_status
 from ..control.arm import arm_law
-from ..disturbances.base import ZeroForm
+from ..disturbances.base import PulseForm, ZeroForm
+from ..disturbances.pulse import pulse_profile
 from ..integrators import RK4_TABLEAU, rk4_step
 from ..metrics import SHARED_FIELDS, MetricsState, failure_step, finalize_status, freeze, initial_value
 from ..metrics import metrics_finalize
-from ..metrics import metrics_update, overload_window
+from ..metrics import WindowState, metrics_update, overload_window, window_excused, window_finalize
+from ..metrics import window_init, window_update
 from ..simulate import STATUS_OK, Solution
 from ..tasks import time_derivatives
 from . import cpu_fast
@@ -49,13 +51,14 @@ from ._fold import ARM_FIELDS, _arm_view, concretely_equal, same_arm
 from ._options import Exponent, KernelOptions, Problem, law_axes
 from ._rigid_body import _cholesky_solve, _forward_dynamics, _kinematics, _mass_matrix, _rnea
 from ..plants.base import rigid_arm
-from ._scalar import COSINE_FIELDS, _sub, cosine_disturbance, disturbance_form
+from ._scalar import COSINE_FIELDS, _sincos, _sub, cosine_disturbance, disturbance_form
 
 __all__ = ["supported", "run"]
 
 NAME = "pallas"
 OPTIONS = KernelOptions
 _DIST_FIELDS = COSINE_FIELDS
+_PULSE_FIELDS = (("amplitude", None), ("t_start", ()), ("duration", ()), ("ramp", ()))
 
 
 def supported(problem: Problem) -> tuple[bool, str]:
@@ -68,9 +71,7 @@ def supported(problem: Problem) -> tuple[bool, str]:
     d = problem.disturbance
     if disturbance_form(d, abstract=True) is None:
         return False, (f"disturbance is {type(d).__name__}, which states no closed form the kernel evaluates "
-                       "(closed_form(): a ZeroForm or a CosineForm)")
-    if overload_window(d) is not None:
-        return False, "the disturbance states an overload window (its window metrics are not in the kernel)"
+                       "(closed_form(): a ZeroForm, a CosineForm, or a PulseForm over one of them)")
     return True, ""
 
 
@@ -164,7 +165,9 @@ def _pallas_core(problem: Problem, opts: KernelOptions, same_kin: bool):
     law, _ = arm_law(controller)
     la = law_axes(controller, cax)  # which of the law's parts carry the batch
     form = disturbance_form(problem.disturbance)
-    no_dist = isinstance(form, ZeroForm)
+    pulse = form if isinstance(form, PulseForm) else None  # a load pulse: its window metrics too (stjax.metrics)
+    base_form = form if pulse is None else pulse.base
+    no_dist = isinstance(base_form, ZeroForm)
 
     # ---- pack: shared scalars into one vector, per-realisation values into rows of one (rows, batch) array
     shared, per = _Layout(), _Layout()
@@ -202,8 +205,12 @@ def _pallas_core(problem: Problem, opts: KernelOptions, same_kin: bool):
         add_shared("classic", jnp.all(jnp.asarray(law.lam) == -0.5), ())
     if not no_dist:
         for k in _DIST_FIELDS:
-            v = getattr(form, k)  # a scalar field of a batched form is shared by the batch
+            v = getattr(base_form, k)  # a scalar field of a batched form is shared by the batch
             (add_per if dax == 0 and np.ndim(v) else add_shared)("F." + k, v, (n,))
+    if pulse is not None:
+        for k, shape in _PULSE_FIELDS:
+            v = getattr(pulse, k)
+            (add_per if dax == 0 and np.ndim(v) else add_shared)("P." + k, v, (n,) if shape is None else shape)
     # References: (q*, qd*, qdd*) and the tool position of q* at every sample, one shared table.
     ts = cfg.t0 + jnp.arange(cfg.n_macro, dtype=dtype) * h
 
@@ -240,6 +247,9 @@ def _pallas_core(problem: Problem, opts: KernelOptions, same_kin: bool):
         out_layout.add(k, ())
     out_layout.add("status", ())
     out_layout.add("fail_time", ())
+    if pulse is not None:
+        for k in WindowState._fields:
+            out_layout.add("win." + k, (n,))
     n_out = _pow2(out_layout.size)
 
     rk_off = shared.items["rk4"][1]
@@ -259,11 +269,17 @@ def _pallas_core(problem: Problem, opts: KernelOptions, same_kin: bool):
         Fp = None if no_dist else {k: list(V["F." + k]) for k in _DIST_FIELDS}
         zero = jnp.zeros((block,), dtype)
         x = [R["x0"][i] + zero for i in range(2 * n)]
+        if pulse is not None:
+            amp = list(V["P.amplitude"])
+            t_s, dur, rmp = (V["P." + k][()] + zero for k in ("t_start", "duration", "ramp"))
+            window = (t_s - rmp, t_s + dur + rmp)  # LoadPulse.window
 
         def F(t, q, qd):
-            if no_dist:
-                return [0.0] * n
-            return cosine_disturbance(Fp, t, q, qd, sincos)
+            Fb = [0.0] * n if no_dist else cosine_disturbance(Fp, t, q, qd, sincos)
+            if pulse is None:
+                return Fb
+            p_t = pulse_profile(t, t_s, dur, rmp, cos=lambda a: _sincos(a, sincos)[0])
+            return [Fb[i] + amp[i] * p_t for i in range(n)]
 
         def plant_f(xl, t, tau):
             q, qd = xl[:n], xl[n:]
@@ -359,7 +375,7 @@ def _pallas_core(problem: Problem, opts: KernelOptions, same_kin: bool):
             return [flat[2 * i] for i in range(n)], [flat[2 * i + 1] for i in range(n)]
 
         def body(k, carry):
-            x, zs, m, status, fail_time = carry
+            x, zs, m, status, fail_time, wm = carry
             t = cfg.t0 + k.astype(dtype) * h
             base = k * width_ref
             ref_row = [refs_ref[base + j] for j in range(width_ref)]
@@ -393,28 +409,38 @@ def _pallas_core(problem: Problem, opts: KernelOptions, same_kin: bool):
             active = status == STATUS_OK
             new_m = {k_: [None] * n for k_ in per_metric}
             shared_m = None
+            excused = None if pulse is None else window_excused(t, window, cfg)
+            new_w = {k_: [None] * n for k_ in wm}
             for i in range(n):
                 mi = {k_: (m[k_] if k_ in SHARED_FIELDS else m[k_][i]) for k_ in metric_names}
                 mi = metrics_update(MetricsState(**mi), t, h, r.e[i] + zero, ws, tau[i] + zero,
                                     tau_cmd[i] + zero, r.sigma[i] + zero, tau_lim[i], jnp.abs(zs[i]), cfg,
-                                    active)._asdict()
+                                    active, excused)._asdict()
                 for k_ in per_metric:
                     new_m[k_][i] = mi[k_]
+                if pulse is not None:
+                    wi = window_update(WindowState(**{k_: wm[k_][i] for k_ in wm}), t, h, r.e[i] + zero,
+                                       tau_cmd[i] + zero, tau_lim[i], window, cfg, active)._asdict()
+                    for k_ in wm:
+                        new_w[k_][i] = wi[k_]
                 if shared_m is None:
                     shared_m = {k_: mi[k_] for k_ in SHARED_FIELDS}
             new_m.update(shared_m)
             finite, inside = state_status(x_new, z_new, cfg.state_bound)
             new_status, fail_time, keep = failure_step(status, fail_time, finite, inside, t + h)
             x_next, z_next = freeze(keep, (tuple(x_new), tuple(z_new)), (tuple(x), tuple(zs)))
-            return x_next, z_next, new_m, new_status, fail_time
+            return x_next, z_next, new_m, new_status, fail_time, new_w
 
         m0 = {k_: [jnp.full((block,), initial_value(k_, cfg.t0), dtype) for _ in range(n)] for k_ in per_metric}
         m0.update({k_: zero for k_ in SHARED_FIELDS})
+        w0_ = {} if pulse is None else {k_: [v + zero for v in getattr(window_init(n, dtype), k_)]
+                                        for k_ in WindowState._fields}
         carry0 = (tuple(x), tuple(zero for _ in range(n)), m0, jnp.zeros((block,), jnp.int32),
-                  jnp.full((block,), jnp.inf, dtype))
-        xf, zf, mf, status, fail_time = jax.lax.fori_loop(0, cfg.n_macro, body, carry0)
+                  jnp.full((block,), jnp.inf, dtype), w0_)
+        xf, zf, mf, status, fail_time, wf = jax.lax.fori_loop(0, cfg.n_macro, body, carry0)
         vals = list(xf) + list(zf) + [v for k_ in per_metric for v in mf[k_]] + [mf[k_] for k_ in SHARED_FIELDS]
-        return [(v + zero).astype(dtype) for v in vals + [status.astype(dtype), fail_time]]
+        wvals = [v for k_ in WindowState._fields for v in wf[k_]] if pulse is not None else []
+        return [(v + zero).astype(dtype) for v in vals + [status.astype(dtype), fail_time] + wvals]
 
     def load(p_ref, rows_ref):
         return [p_ref[j] for j in range(shared.size)], [rows_ref[j, :] for j in range(per.size)]
@@ -472,6 +498,10 @@ def _pallas_core(problem: Problem, opts: KernelOptions, same_kin: bool):
 
     m = {k_: get(k_) for k_ in metric_names}
     metrics = metrics_finalize(MetricsState(**m), h, cfg, True)
+    if pulse is not None:
+        win = tuple(jnp.asarray(w, dtype) for w in overload_window(problem.disturbance))
+        metrics.update(window_finalize(WindowState(**{k_: get("win." + k_) for k_ in WindowState._fields}), h, win,
+                                       cfg))
     metrics = jax.tree_util.tree_map(lambda a: jnp.moveaxis(a, -1, 0), metrics)
     status, fail_time = finalize_status(get("status").astype(jnp.int32), get("fail_time"), m["lost_time"], 0)
     return Solution(metrics, status, fail_time, jnp.moveaxis(get("x"), -1, 0),
