@@ -15,7 +15,8 @@ a PRNG key returning a disturbance. :class:`NoDisturbance` is the zero disturban
 to :func:`stjax.simulate` means it.
 
 What the batch engines ask of a manipulator disturbance is ``closed_form()``: one of the per-joint closed forms they
-evaluate element-wise (:class:`ZeroForm`, :class:`CosineForm`), or ``None`` (the default): then the CPU fast path
+evaluate element-wise (:class:`ZeroForm`, :class:`CosineForm`, and :class:`PulseForm` on the GPU kernel), or
+``None`` (the default): then the CPU fast path
 calls the disturbance itself under ``vmap`` and the GPU kernel refuses it with the reason. A disturbance of any
 class that returns a form runs on both; a subclass that redefines ``__call__`` states its own form (the defaults of
 :class:`NoDisturbance` and :class:`~stjax.CosineStateDisturbance` return ``None`` for such a subclass).
