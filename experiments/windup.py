@@ -285,8 +285,8 @@ def main(argv=None):
     p.add_argument("--limits", type=float, nargs="+", default=None, help="[N m] default: 2.5 and arm-cst's")
     p.add_argument("--gains", nargs="+", default=["tuned", "paper"], choices=["tuned", "paper"])
     p.add_argument("--laws", nargs="+", default=list(LAWS), choices=list(LAWS))
-    p.add_argument("--engine", default="fast", choices=["fast", "generic"],
-                   help="the batch engine (both compute the window metrics online; the GPU kernel refuses windows)")
+    p.add_argument("--engine", default="fast", choices=["fast", "generic", "pallas"],
+                   help="the batch engine (each computes the window metrics online; pallas: the GPU kernel)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--figure-key", type=int, default=None, help="realisation index of pulse.png (default: chosen)")
     p.add_argument("--figures-only", action="store_true")
