@@ -8,8 +8,8 @@ values pass through :func:`concrete` unchecked.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
-
 from typing import NamedTuple
 
 import numpy as np
@@ -214,7 +214,7 @@ def caller_stacklevel() -> int:
     user's call), counted from the function that calls this one."""
     import sys
 
-    prefixes = tuple(str(Path(m.__file__).resolve().parent) for m in _library_modules())
+    prefixes = tuple(str(Path(m.__file__).resolve().parent) + os.sep for m in _library_modules())
     frame, level = sys._getframe(1), 1
     while frame is not None and str(Path(frame.f_code.co_filename).resolve()).startswith(prefixes):
         frame, level = frame.f_back, level + 1

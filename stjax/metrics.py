@@ -38,7 +38,7 @@ import numpy as np
 
 __all__ = ["MetricsState", "Status", "STATUS_NAMES", "metrics_init", "metrics_update", "metrics_finalize",
            "failure_step", "freeze", "finalize_status", "summarize", "window_is_empty", "WindowState",
-           "overload_window", "window_init", "window_excused", "window_update", "window_finalize"]
+           "overload_window", "window_init", "window_excused", "window_update", "window_finalize", "has_window"]
 
 
 class Status(enum.IntEnum):
@@ -158,7 +158,8 @@ def overload_window(disturbance):
 
 
 def window_init(n, dtype) -> WindowState:
-    return WindowState(*(jnp.full((n,), -jnp.inf if k.startswith("last_") else 0.0, dtype) for k in WindowState._fields))
+    return WindowState(*(jnp.full((n,), -jnp.inf if k.startswith("last_") else 0.0, dtype)
+                         for k in WindowState._fields))
 
 
 def window_excused(t, window, cfg):
@@ -200,6 +201,12 @@ def window_finalize(w: WindowState, h, window, cfg) -> dict:
             "window_recovery_time_to_bound": recovery(w.last_lost),  # [s]
             "window_iae_from": w.iae_from,  # [rad s]
             "window_saturation_fraction": w.sat_in / jnp.maximum(w.n_in, 1)}
+
+
+def has_window(metrics) -> bool:
+    """Whether ``metrics`` (an engine's, by name) carry the window metrics of :func:`window_finalize`: the run's
+    disturbance stated an overload window, and its loss of track was excused there."""
+    return "window_recovery_time" in metrics
 
 
 def window_is_empty(cfg) -> bool:

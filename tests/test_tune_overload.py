@@ -27,6 +27,15 @@ def test_overload_family_needs_rollouts_that_outlast_the_pulse_and_its_grace():
         check_config("arm-cst", _cfg(family="sines"))
 
 
+def test_the_config_rules_latest_pulse_end_is_the_familys():
+    # config_rules imports nothing heavy, so it states the overload family's latest window end as a number.
+    from stjax.tune.config_rules import _OVERLOAD_END_S
+
+    fam = stjax.OVERLOAD_FAMILY
+    assert _OVERLOAD_END_S == pytest.approx(stjax.disturbances.pulse.pulse_window(
+        fam["start"][1], fam["duration"][1], fam["ramp"])[1], abs=1e-12)
+
+
 def test_lost_under_an_overload_window_is_the_engines_status_alone():
     # A realisation far off inside its window is not lost when the engine says ok (the window excused it) ...
     m = {"max_abs_error_after_transient": np.array([[0.5, 0.0], [0.0, 0.0]]), "window_recovery_time": np.zeros((2, 2))}

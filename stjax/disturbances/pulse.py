@@ -38,7 +38,7 @@ from .._types import Float, JointVector, PRNGKeyArray, Scalar
 from .arm import random_phase_disturbance
 from .base import CosineForm, Disturbance, PulseForm, ZeroForm
 
-__all__ = ["LoadPulse", "random_overload_disturbance", "pulse_profile", "OVERLOAD_FAMILY"]
+__all__ = ["LoadPulse", "random_overload_disturbance", "pulse_profile", "pulse_window", "OVERLOAD_FAMILY"]
 
 # The family's defaults, in words and numbers (written into study reports).
 OVERLOAD_FAMILY = {
@@ -64,6 +64,12 @@ def pulse_profile(t, t_start, duration, ramp, cos=jnp.cos):
     ``cos``) evaluate it."""
     t_end = t_start + duration
     return _edge((t - t_start + ramp) / ramp, cos) * _edge((t_end + ramp - t) / ramp, cos)
+
+
+def pulse_window(t_start, duration, ramp):
+    """``(begin, end)`` [s] where :func:`pulse_profile` is non-zero: ``(t_start - ramp, t_start + duration + ramp)``.
+    The one definition: :attr:`LoadPulse.window` and the GPU kernel (from a :class:`PulseForm`'s fields) use it."""
+    return t_start - ramp, t_start + duration + ramp
 
 
 class LoadPulse(Disturbance):
@@ -102,7 +108,7 @@ class LoadPulse(Disturbance):
     @property
     def window(self):
         """``(begin, end)`` [s] where the pulse is non-zero: ``(t_start - ramp, t_start + duration + ramp)``."""
-        return self.t_start - self.ramp, self.t_end + self.ramp
+        return pulse_window(self.t_start, self.duration, self.ramp)
 
     def closed_form(self):
         """A :class:`~stjax.disturbances.base.PulseForm` over the base's closed form, or ``None`` if the base has none

@@ -179,9 +179,9 @@ def _closed_form(disturbance):
 
 def disturbance_form(disturbance, abstract=False):
     """The closed form a disturbance states (``disturbance.closed_form()``: a :class:`ZeroForm`, a
-    :class:`CosineForm` or a :class:`PulseForm` over one of them), or ``None``. ``abstract``: traced abstractly (``equinox.filter_eval_shape``: which form,
-    not its values), so that it also answers for a disturbance of shapes only (what :func:`stjax.monte_carlo` asks
-    the engines about) whose form computes with its fields."""
+    :class:`CosineForm` or a :class:`PulseForm` over one of them), or ``None``. ``abstract``: traced abstractly
+    (``equinox.filter_eval_shape``: which form, not its values), so that it also answers for a disturbance of shapes
+    only (what :func:`stjax.monte_carlo` asks the engines about) whose form computes with its fields."""
     form = eqx.filter_eval_shape(_closed_form, disturbance) if abstract else _closed_form(disturbance)
     if isinstance(form, PulseForm) and not isinstance(form.base, (ZeroForm, CosineForm)):
         return None

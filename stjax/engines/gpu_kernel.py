@@ -38,11 +38,11 @@ from .._math import st_powers
 from ..closed_loop import hold_update, saturate, state_status
 from ..control.arm import arm_law
 from ..disturbances.base import PulseForm, ZeroForm
-from ..disturbances.pulse import pulse_profile
+from ..disturbances.pulse import pulse_profile, pulse_window
 from ..integrators import RK4_TABLEAU, rk4_step
 from ..metrics import SHARED_FIELDS, MetricsState, failure_step, finalize_status, freeze, initial_value
 from ..metrics import metrics_finalize
-from ..metrics import WindowState, metrics_update, overload_window, window_excused, window_finalize
+from ..metrics import WindowState, metrics_update, window_excused, window_finalize
 from ..metrics import window_init, window_update
 from ..simulate import STATUS_OK, Solution
 from ..tasks import time_derivatives
@@ -272,7 +272,7 @@ def _pallas_core(problem: Problem, opts: KernelOptions, same_kin: bool):
         if pulse is not None:
             amp = list(V["P.amplitude"])
             t_s, dur, rmp = (V["P." + k][()] + zero for k in ("t_start", "duration", "ramp"))
-            window = (t_s - rmp, t_s + dur + rmp)  # LoadPulse.window
+            window = pulse_window(t_s, dur, rmp)
 
         def F(t, q, qd):
             Fb = [0.0] * n if no_dist else cosine_disturbance(Fp, t, q, qd, sincos)
@@ -499,7 +499,7 @@ def _pallas_core(problem: Problem, opts: KernelOptions, same_kin: bool):
     m = {k_: get(k_) for k_ in metric_names}
     metrics = metrics_finalize(MetricsState(**m), h, cfg, True)
     if pulse is not None:
-        win = tuple(jnp.asarray(w, dtype) for w in overload_window(problem.disturbance))
+        win = tuple(jnp.asarray(w, dtype) for w in pulse_window(pulse.t_start, pulse.duration, pulse.ramp))
         metrics.update(window_finalize(WindowState(**{k_: get("win." + k_) for k_ in WindowState._fields}), h, win,
                                        cfg))
     metrics = jax.tree_util.tree_map(lambda a: jnp.moveaxis(a, -1, 0), metrics)

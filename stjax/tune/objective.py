@@ -34,7 +34,7 @@ import numpy as np
 from ..control.arm import arm_super_twisting
 from ..control.conditioned import arm_conditioned_st
 from ..control.implicit import arm_conditioned_implicit_st, arm_implicit_st
-from ..metrics import LOST_TRACKING_BOUND, Status
+from ..metrics import LOST_TRACKING_BOUND, Status, has_window
 from ..montecarlo import simulate_batch
 from .family import random_phase_disturbance
 
@@ -126,7 +126,7 @@ def lost_mask(metrics, status):
     """Per realisation: the status is not ok, or max |e| after the transient exceeds ``LOST_THRESHOLD`` on a joint.
     Under a disturbance with an overload window (``window_*`` metrics) only the status: the engines excuse the
     window and its grace there (stjax.metrics), which the error's maximum cannot see."""
-    if "window_recovery_time" in metrics:
+    if has_window(metrics):
         return status != Status.OK
     return jnp.any(metrics["max_abs_error_after_transient"] > LOST_THRESHOLD, -1) | (status != Status.OK)
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..metrics import LOST_TRACKING_BOUND, Status
+from ..metrics import LOST_TRACKING_BOUND, Status, has_window
 
 __all__ = ["lost_tracking", "design_metrics", "check_tuned_json", "arm_st_targets", "arm_cst_targets"]
 
@@ -18,7 +18,7 @@ def lost_tracking(metrics: dict, status, threshold: float = LOST_TRACKING_BOUND)
     """Boolean per realisation: failed, or ``max_abs_error_after_transient > threshold`` on any joint. Under a
     disturbance with an overload window (``window_*`` metrics) the status alone: the engines excuse the window and
     its grace (stjax.metrics; their bound is the simulation's ``lost_tracking_bound``)."""
-    if "window_recovery_time" in metrics:
+    if has_window(metrics):
         return np.asarray(status).reshape(-1) != Status.OK
     err = np.asarray(metrics["max_abs_error_after_transient"])
     bad = ~np.isfinite(err) | (err > threshold)
@@ -64,7 +64,7 @@ def design_metrics(metrics: dict, status, *, threshold: float = LOST_TRACKING_BO
 def _window_summary(metrics, n, fin) -> dict:
     """Under an overload window: the recovery (largest over joints, ``inf`` not recovered) and the peak error after
     the window, as medians and 95 % quantiles (order statistics) over the completed realisations; else nothing."""
-    if "window_recovery_time" not in metrics:
+    if not has_window(metrics):
         return {}
     rec = np.asarray(metrics["window_recovery_time"]).reshape(n, -1).max(1)[fin]
     peak = np.asarray(metrics["window_peak_error_after"]).reshape(n, -1).max(1)[fin]

@@ -69,12 +69,17 @@ def _family(lim: float, n_samples: int):
 _OVERLOAD_FNS: dict = {}
 
 
+def _overload(cfg) -> bool:
+    """The recipe trains and holds out on the overload family (``family = "overload"``; absent: random-phase)."""
+    return cfg.get("family", "random-phase") == "overload"
+
+
 def arm_family_fn(cfg: dict, n_dof: int = 4):
     """``key -> disturbance`` of a recipe's ``family``: the random-phase family (:func:`stjax.tune.verify.family_fn`),
     or it plus one load pulse beyond the recipe's torque limit (:func:`stjax.random_overload_disturbance`,
     ``family = "overload"``; docs/windup.md). One function object per setting, so that held-out runs share a compiled
     chunk."""
-    if cfg.get("family", "random-phase") == "random-phase":
+    if not _overload(cfg):
         return family_fn(n_dof)
     lim = float(cfg["torque_limit"])
     if (n_dof, lim) not in _OVERLOAD_FNS:
@@ -84,7 +89,7 @@ def arm_family_fn(cfg: dict, n_dof: int = 4):
 
 def _family_report(cfg) -> dict:
     """``family.training`` / ``family.heldout``'s description of the recipe's family."""
-    if cfg.get("family", "random-phase") == "random-phase":
+    if not _overload(cfg):
         return dict(RANDOM_PHASE_FAMILY)
     return {**OVERLOAD_FAMILY, "random_phase_base": dict(RANDOM_PHASE_FAMILY), "tau_max": float(cfg["torque_limit"]),
             "window_grace_s": float(cfg["window_grace_s"]),
@@ -160,8 +165,7 @@ def arm_problem(cfg: dict, kind: str = "st") -> TuningProblem:
         d = arm_st_from_raw(raw, Lj)
         return {"surface_slope": np.asarray(d["surface_slope"]).tolist(), "k2_over_L": (np.asarray(d["k2"]) / L).tolist()}
 
-    overload = cfg.get("family", "random-phase") == "overload"
-    extra = {"window_grace_s": float(cfg["window_grace_s"])} if overload else {}
+    extra = {"window_grace_s": float(cfg["window_grace_s"])} if _overload(cfg) else {}
     prob = TuningProblem(plant, task, arm_family_fn(cfg, plant.n_dof), controller, param.from_raw(raw0), horizon=h,
                          dt=float(cfg["dt"]), objective=Objective.from_weights(weights_of(cfg)), parameterisation=param,
                          name=f"arm-{kind}", transient_s=min(5.0, h / 2), backend=_train_backend(kind),
@@ -242,7 +246,7 @@ def _report(ctx) -> dict:
         cert["torque_margin_along_task"] = margin.tolist()
     cert["L_source"] = ("exact worst case over the random-phase family (phase, amplitude) along the task's "
                         "reference, per joint")
-    if cfg.get("family", "random-phase") == "overload":
+    if _overload(cfg):
         cert["L_source"] += ("; the load pulse's edges are not in L: they lie inside the excused windows, where no law "
                              "tracks, and the certificate speaks of the recovery after them (docs/windup.md)")
     result = {
