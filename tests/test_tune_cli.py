@@ -136,7 +136,9 @@ def test_sigint_after_the_first_checkpoint_then_rerun_gives_the_uninterrupted_re
     if p.returncode == 0:  # the run finished before the signal landed: nothing was interrupted to test
         pytest.skip(f"the tiny run finished before SIGINT arrived ({len(done)} iterations checkpointed)")
     assert p.returncode == 130 and "stjax tune: interrupted" in err, (p.returncode, err)
-    assert not (tmp_path / "cut" / "tuned.json").exists() and len(done) < 4
+    # Interrupted before tuned.json; the signal may land mid-training or (the iterations are milliseconds once the
+    # cache is warm) after the last checkpoint, in the held-out phase: both must resume to the same result.
+    assert not (tmp_path / "cut" / "tuned.json").exists() and 1 <= len(done) <= 4, len(done)
     again = subprocess.run(cmd(tmp_path / "cut"), capture_output=True, text=True, env=env, timeout=900)
     assert again.returncode == 0, again.stderr
     a = json.loads((tmp_path / "full" / "tuned.json").read_text())
