@@ -38,7 +38,8 @@ import numpy as np
 
 __all__ = ["MetricsState", "Status", "STATUS_NAMES", "metrics_init", "metrics_update", "metrics_finalize",
            "failure_step", "freeze", "finalize_status", "summarize", "window_is_empty", "WindowState",
-           "overload_window", "window_init", "window_excused", "window_update", "window_finalize", "has_window"]
+           "overload_window", "window_init", "window_excused", "window_update", "window_finalize", "has_window",
+           "quantile_sorted"]
 
 
 class Status(enum.IntEnum):
@@ -328,9 +329,20 @@ def _statistics(good, quantiles, cvar_alpha):
         mean, std = rows.mean(-1), rows.std(-1)
     stats = {"mean": mean, "std": std, "max": rows[:, -1], f"cvar{int(round(cvar_alpha * 100))}": tail.mean(-1)}
     for qq in quantiles:
-        h = float(qq) * (m - 1)
-        lo = int(np.floor(h))
-        a, b = rows[:, lo].astype(np.float64), rows[:, min(lo + 1, m - 1)].astype(np.float64)
-        with np.errstate(invalid="ignore"):  # inf - inf where a == b == inf: the where keeps a
-            stats[f"q{int(round(qq * 100)):02d}"] = np.where(a == b, a, a + (b - a) * (h - lo))
+        stats[f"q{int(round(qq * 100)):02d}"] = quantile_sorted(rows, qq)
     return {k: np.asarray(v).reshape(shape).tolist() for k, v in stats.items()}
+
+
+def quantile_sorted(rows, q: float):
+    """The ``q`` quantile along the last axis of ``rows``, sorted ascending along it, by np.quantile's default
+    (linear) rule in float64, with infinite entries kept: where the rule lands on an entry (no interpolation) it
+    is that entry, and between a finite entry and ``inf`` it is ``inf`` (np.quantile computes ``inf - inf`` or
+    ``0 * inf`` there and returns nan)."""
+    rows = np.asarray(rows)
+    m = rows.shape[-1]
+    h = float(q) * (m - 1)
+    lo = int(np.floor(h))
+    t = h - lo
+    a, b = rows[..., lo].astype(np.float64), rows[..., min(lo + 1, m - 1)].astype(np.float64)
+    with np.errstate(invalid="ignore"):  # the where keeps a where a == b (inf - inf) or t == 0 (0 * inf)
+        return np.where((a == b) | (t == 0.0), a, a + (b - a) * t)

@@ -399,3 +399,25 @@ def test_first_order_smc_sign_and_boundary_layer():
     assert float(layer.metrics["chattering_index"][0]) < 0.1 * float(hard.metrics["chattering_index"][0])
     with pytest.raises(ValueError, match="`k` must be positive"):
         stjax.FirstOrderSMC(k=0.0)
+
+
+def test_quantiles_between_a_finite_entry_and_inf_are_not_nan():
+    """Where the linear rule lands exactly on a finite entry whose neighbour is inf it returns that entry, and
+    between them inf (np.quantile returns nan for both: 0 * inf and inf - inf); the tuner's held-out p50/p95 and
+    summarize's quantiles go through the same rule. Finite rows agree with np.quantile."""
+    from stjax.metrics import quantile_sorted
+    from stjax.tune.report import design_metrics
+
+    rows = np.array([0.0, 1.0, 2.0, np.inf, np.inf])  # q = 0.5: h = 2 exactly; q = 0.6: between 2 and inf
+    assert quantile_sorted(rows, 0.5) == 2.0 and quantile_sorted(rows, 0.6) == np.inf
+    assert quantile_sorted(rows, 1.0) == np.inf and quantile_sorted(rows, 0.0) == 0.0
+    x = np.sort(np.random.default_rng(1).normal(size=(3, 41)), axis=-1)
+    for q in (0.05, 0.5, 0.95):
+        np.testing.assert_allclose(quantile_sorted(x, q), np.quantile(x, q, axis=-1), rtol=1e-13, atol=1e-15)
+    n = 21  # p95: h = 0.95 * 20 = 19 exactly, the 20th of 21 sorted; the one failed realisation is inf
+    metrics = {"iae_integral": np.r_[np.arange(1.0, 21.0), 0.0][:, None], "chattering_index": np.zeros((n, 1)),
+               "peak_torque": np.zeros((n, 1)), "saturation_fraction": np.zeros((n, 1)),
+               "max_abs_error_after_transient": np.zeros((n, 1))}
+    status = np.r_[np.zeros(20), int(stjax.metrics.Status.NONFINITE)].astype(np.int32)
+    met = design_metrics(metrics, status)
+    assert met["iae_p95"] == 20.0 and met["iae_max"] == np.inf and met["n_failed"] == 1, met

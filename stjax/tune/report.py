@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..metrics import LOST_TRACKING_BOUND, Status, has_window
+from ..metrics import LOST_TRACKING_BOUND, Status, has_window, quantile_sorted
 
 __all__ = ["lost_tracking", "design_metrics", "check_tuned_json", "arm_st_targets", "arm_cst_targets"]
 
@@ -43,8 +43,8 @@ def design_metrics(metrics: dict, status, *, threshold: float = LOST_TRACKING_BO
     return {
         "n": int(status.size),
         "iae_mean": float(np.mean(iae[np.isfinite(iae)])) if np.isfinite(iae).any() else float("inf"),
-        "iae_p50": float(np.quantile(iae, 0.5)),
-        "iae_p95": float(np.quantile(iae, 0.95)),
+        "iae_p50": float(quantile_sorted(srt, 0.5)),
+        "iae_p95": float(quantile_sorted(srt, 0.95)),
         "iae_max": float(np.max(iae)),
         "iae_cvar90": float(np.mean(tail)),
         "lost_tracking_rate": float(np.mean(lost)),
