@@ -42,10 +42,20 @@ def _strip(d):
     return d
 
 
-def test_tune_arm_st_schema_and_determinism(tmp_path):
+def test_tune_arm_st_schema_and_determinism(tmp_path, capsys):
     a = _run(tmp_path, "a")
     stjax.check_tuned_json(a, "arm-st")
     assert a["timings"]["train"]["n_compilations"] <= 1 and a["timings"]["total"]["xla_compilations"] > 0
+    # the tuner against the baselines at its rollouts, read off the held-out rows; each design that did better is
+    # named on stderr (capsys: the CLI ran in this process)
+    cmp, full = a["tuner_vs_baselines"], a["heldout"]["full"]
+    assert cmp["tuned"] == full["tuned"]["objective"]
+    assert cmp["baselines"] == {b: full[b]["objective"] for b in ("cma_es", "random_search")}
+    assert cmp["beaten_by"] == sorted([b for b, v in cmp["baselines"].items() if v < cmp["tuned"]],
+                                      key=cmp["baselines"].get)
+    err = capsys.readouterr().err
+    assert all(f"note: {b} at the tuner's rollouts did better" in err for b in cmp["beaten_by"]), err
+    assert err.count("did better") == len(cmp["beaten_by"]) and all(b in a["designs"] for b in cmp["beaten_by"])
     # the library round trip: the preset's problem, tuned by run_preset, gives the CLI's tuned.json (same seed)
     cfg = tmp_path / "tiny.toml"
     b = stjax.tune.run_preset("arm-st", stjax.tune.cli.load_config("arm-st", str(cfg)), tmp_path / "b",

@@ -22,6 +22,7 @@ only, no figures.
 from __future__ import annotations
 
 import json
+import sys
 import time
 import tomllib
 from pathlib import Path
@@ -256,4 +257,9 @@ def cli_main(args) -> int:
     result["timings"]["compile_cache"] = cache
     (out / "tuned.json").write_text(json.dumps(result, indent=2))
     print(f"stjax tune {args.target}: wrote {out / 'tuned.json'} ({result['wall_time_s']:.0f} s)")
+    cmp = result.get("tuner_vs_baselines") or {}
+    for b in cmp.get("beaten_by", []):
+        print(f"stjax tune {args.target}: note: {b} at the tuner's rollouts did better on the held-out set "
+              f"(J = {cmp['baselines'][b]:.4g} against the tuner's {cmp['tuned']:.4g}); its gains are "
+              f"tuned.json's designs.{b}", file=sys.stderr)
     return 0
