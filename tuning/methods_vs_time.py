@@ -8,9 +8,9 @@ Each method runs on the preset's problem (``stjax.tune.preset``) with the recipe
 iteration's design (``TuningResult.history[i]["raw"]``) is then scored on one validation batch (``--validation-n``
 realisations of the family, another key, ``--validation-horizon`` seconds, the exact law), all designs of a method
 in one call; the x axis is the method's wall time up to that iteration (its compile included, the validation not).
-Writes OUT/methods_vs_time.json (after every method) and OUT/methods_vs_time.png. On a GPU the pathwise estimator
-runs on the general engine (the kernel carries no tangents yet), so it is slow there; it is the CPU fast path's on
-a CPU.
+Writes OUT/methods_vs_time.json (after every method) and OUT/methods_vs_time.png. The pathwise estimator's rollouts
+run on ``TuningProblem.tangent_backend()``: the GPU kernel's tangent kernel on a GPU where it runs the law, the CPU
+fast path on a CPU.
 """
 
 import argparse
