@@ -255,7 +255,9 @@ def cli_main(args) -> int:
     result = run_preset(args.target, cfg, out, resume=not args.no_resume, progress=progress)
     result["wall_time_s"] = time.perf_counter() - t0
     result["timings"]["compile_cache"] = cache
-    (out / "tuned.json").write_text(json.dumps(result, indent=2))
+    tmp = out / "tuned.json.tmp"  # replaced atomically: an interruption leaves no partial tuned.json
+    tmp.write_text(json.dumps(result, indent=2))
+    tmp.replace(out / "tuned.json")
     print(f"stjax tune {args.target}: wrote {out / 'tuned.json'} ({result['wall_time_s']:.0f} s)")
     cmp = result.get("tuner_vs_baselines") or {}
     for b in cmp.get("beaten_by", []):
