@@ -57,3 +57,28 @@ def test_overload_recipe_problem_draws_pulses_and_reports_the_recovery():
                               transient_s=0.5)
     assert {"window_recovery_p50", "window_peak_after_p50", "window_not_recovered"} <= set(met)
     assert met["window_peak_after_p50"] > 0
+
+
+def test_a_failed_realisation_never_scores_better_than_tracking():
+    """A failed realisation (non-finite, state bound) pays the clipped tracking term plus the lost penalty and the
+    infeasible design's cost (Objective.constraint), so that failing everywhere scores worse than tracking badly
+    everywhere with a high cost: the overload family's case, where random search returned a design that failed on
+    all 256 held-out realisations with a lower J than the tuner's (session 12). The formula is written out here."""
+    import jax.numpy as jnp
+
+    from stjax.metrics import Status
+    from stjax.tune.objective import objective_from_metrics
+
+    o = stjax.tune.Objective(chattering=0.02)
+    w = o.weights
+    n = 16
+    tracks = {"iae_integral": np.full((n, 4), 4.0), "chattering_index": np.full((n, 4), 30.0),  # 120 N m/s in all
+              "saturation_fraction": np.full((n, 4), 0.1), "max_abs_error_after_transient": np.full((n, 4), 0.05)}
+    fails = {k: np.full((n, 4), np.nan) for k in tracks}
+    m = {k: jnp.asarray(np.stack([tracks[k], fails[k]])) for k in tracks}
+    s = jnp.asarray(np.stack([np.zeros(n), np.full(n, int(Status.NONFINITE))]).astype(np.int32))
+    j = np.asarray(objective_from_metrics(m, s, w)) + o.offset
+    j_track = np.log(0.5 * 10.0 + 0.5 * 10.0) + 0.02 * 120 + 1.0 * 0.4  # IAE 16 clipped at 10; cost 2.4 + 0.4
+    j_fail = np.log(0.5 * 11.0 + 0.5 * 11.0) + o.constraint  # clip_iae + lost; the infeasible design's cost
+    np.testing.assert_allclose(j, [j_track, j_fail], rtol=1e-12)
+    assert j[1] > j[0]

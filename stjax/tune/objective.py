@@ -11,7 +11,9 @@ Per realisation (:func:`realisation_terms`, all totals over joints): the trackin
 tracking-loss indicator, which enters the zeroth-order estimator only: it has no derivative), and the cost term
 ``cost = w_chat * chattering + w_sat * saturation_fraction`` (``chattering`` the total variation of the applied
 torque per second [N m/s]; ``saturation_fraction`` the share of samples whose *commanded* torque exceeds the limit:
-the plant still saturates, the objective also penalises asking for more). The design's objective
+the plant still saturates, the objective also penalises asking for more). A failed realisation (non-finite state,
+state bound) has ``track = clip_iae + w_lost`` and ``cost = w_fail`` (:func:`realisation_terms`). The design's
+objective
 (:func:`design_objective`) is
 
     J = log( (1 - w_cvar) mean(track) + w_cvar CVaR_alpha(track) ) + mean(cost),
@@ -51,6 +53,7 @@ class ObjectiveWeights(NamedTuple):
     cvar: float = 0.5
     cvar_alpha: float = 0.9
     clip_iae: float = 10.0  # per-realisation IAE is clipped here (a lost realisation's IAE says only "lost")
+    fail: float = 10.0  # the cost term of a failed realisation: what an infeasible design pays (Objective.constraint)
 
 
 ARM_KINDS = ("st", "cst", "ist", "cist")  # explicit, conditioned, implicit, conditioned implicit super-twisting
@@ -132,8 +135,11 @@ def lost_mask(metrics, status):
 
 
 def realisation_terms(metrics, status, w: ObjectiveWeights, *, with_lost=True):
-    """``(track, cost)`` per realisation (module docstring); a failed or non-finite realisation gets the clipped
-    maximum tracking term and no cost (its chattering is not a number)."""
+    """``(track, cost)`` per realisation (module docstring). A failed or non-finite realisation (its chattering is
+    not a number) gets the clipped maximum tracking term and the cost ``w.fail``, what an infeasible design pays:
+    failing must never score better than tracking. (Until session 12 it cost 0, so that a design that failed on
+    every realisation scored ``log(clip_iae + lost)`` = 2.4, below every tracking design of the overload family,
+    whose IAE is clipped too and whose chattering costs about 2: random search returned such a design.)"""
     iae = jnp.sum(metrics["iae_integral"], -1)
     chat = jnp.sum(metrics["chattering_index"], -1)
     sat = jnp.sum(metrics["saturation_fraction"], -1)
@@ -145,7 +151,7 @@ def realisation_terms(metrics, status, w: ObjectiveWeights, *, with_lost=True):
         track = track + w.lost * lost_mask(metrics, status)
     cost = w.chattering * chat + w.saturation * sat
     bad = failed | ~jnp.isfinite(track) | ~jnp.isfinite(cost)
-    return jnp.where(bad, w.clip_iae + w.lost, track), jnp.where(bad, 0.0, cost)
+    return jnp.where(bad, w.clip_iae + w.lost, track), jnp.where(bad, w.fail, cost)
 
 
 def design_objective(track, cost, w: ObjectiveWeights, axis=-1):

@@ -59,7 +59,9 @@ class Objective(NamedTuple):
             + constraint * (1 + violation) where a design violates the problem's constraint,
 
     ``track = min(IAE, clip_iae) + lost * [lost tracking]`` per realisation (IAE summed over joints [rad s]),
-    ``chat`` the chattering index [N m/s], ``sat`` the commanded-torque saturation fraction."""
+    ``chat`` the chattering index [N m/s], ``sat`` the commanded-torque saturation fraction. A failed realisation
+    (non-finite state, state bound) has ``track = clip_iae + lost`` and costs ``constraint`` in place of
+    ``chattering * chat + saturation * sat``."""
 
     mean_iae: float = 0.5
     cvar_iae: float = 0.5
@@ -87,7 +89,7 @@ class Objective(NamedTuple):
     def weights(self) -> ObjectiveWeights:
         s = self.mean_iae + self.cvar_iae
         return ObjectiveWeights(self.chattering, self.saturation, self.lost, self.cvar_iae / s, self.cvar_alpha,
-                                self.clip_iae)
+                                self.clip_iae, self.constraint)
 
     @property
     def offset(self) -> float:
@@ -95,8 +97,10 @@ class Objective(NamedTuple):
         return math.log(self.mean_iae + self.cvar_iae)
 
     @classmethod
-    def from_weights(cls, w: ObjectiveWeights, constraint: float = 10.0) -> "Objective":
-        return cls(1.0 - w.cvar, w.cvar, w.cvar_alpha, w.chattering, w.saturation, w.lost, w.clip_iae, constraint)
+    def from_weights(cls, w: ObjectiveWeights, constraint: float | None = None) -> "Objective":
+        """The objective of ``w`` (``constraint``: ``w.fail`` unless given)."""
+        return cls(1.0 - w.cvar, w.cvar, w.cvar_alpha, w.chattering, w.saturation, w.lost, w.clip_iae,
+                   w.fail if constraint is None else constraint)
 
 
 class Parameterisation:
@@ -406,4 +410,4 @@ class TuningProblem:
         return jnp.asarray([w.chattering, w.saturation, w.lost, w.cvar, w.clip_iae, o.offset, o.constraint])
 
     def _weights(self, wvec):
-        return ObjectiveWeights(wvec[0], wvec[1], wvec[2], wvec[3], self.objective.cvar_alpha, wvec[4])
+        return ObjectiveWeights(wvec[0], wvec[1], wvec[2], wvec[3], self.objective.cvar_alpha, wvec[4], wvec[6])
