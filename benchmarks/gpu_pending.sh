@@ -22,12 +22,7 @@ OUT=${1:-results/gpu_pending}
 shift || true
 ONLY=" $* "
 mkdir -p "$OUT"
-export PYTHONUNBUFFERED=1
-if ls wheels/*.whl >/dev/null 2>&1; then
-  python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site wheels/*.whl
-  export PYTHONPATH=/tmp/site:${PYTHONPATH:-}
-fi
-export PYTHONPATH=$PWD:${PYTHONPATH:-}
+source tuning/gpu_env.sh
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader > "$OUT/gpu.txt" 2>&1 || true
 git rev-parse HEAD > "$OUT/tree.txt" 2>/dev/null || echo "(no git: a copy of the working tree)" > "$OUT/tree.txt"
 [ -f "$OUT/STATUS.tsv" ] || printf 'step\tlimit_s\twall_s\trc\n' > "$OUT/STATUS.tsv"

@@ -8,12 +8,7 @@
 set -euo pipefail
 RES=${1:-results/tuning/gpu_check}
 mkdir -p "$RES"
-export PYTHONUNBUFFERED=1
-if ls wheels/*.whl >/dev/null 2>&1; then
-  python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site wheels/*.whl
-  export PYTHONPATH=/tmp/site:${PYTHONPATH:-}
-fi
-export PYTHONPATH=$PWD:${PYTHONPATH:-}
+source tuning/gpu_env.sh
 CACHE=$(mktemp -d /tmp/stjax_xla.XXXX)
 WORK=$(mktemp -d /tmp/stjax_tune.XXXX)
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader > "$RES/gpu.txt" || true
