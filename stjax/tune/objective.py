@@ -136,10 +136,8 @@ def lost_mask(metrics, status):
 
 def realisation_terms(metrics, status, w: ObjectiveWeights, *, with_lost=True):
     """``(track, cost)`` per realisation (module docstring). A failed or non-finite realisation (its chattering is
-    not a number) gets the clipped maximum tracking term and the cost ``w.fail``, what an infeasible design pays:
-    failing must never score better than tracking. (Until session 12 it cost 0, so that a design that failed on
-    every realisation scored ``log(clip_iae + lost)`` = 2.4, below every tracking design of the overload family,
-    whose IAE is clipped too and whose chattering costs about 2: random search returned such a design.)"""
+    not a number) gets the clipped maximum tracking term and the cost ``w.fail``, what an infeasible design pays, so
+    that a design cannot buy a lower cost by failing (docs/tuning.md, "The engine")."""
     iae = jnp.sum(metrics["iae_integral"], -1)
     chat = jnp.sum(metrics["chattering_index"], -1)
     sat = jnp.sum(metrics["saturation_fraction"], -1)
