@@ -59,7 +59,7 @@ def test_overload_recipe_problem_draws_pulses_and_reports_the_recovery():
     assert met["window_peak_after_p50"] > 0
 
 
-def test_a_failed_realisation_never_scores_better_than_tracking():
+def test_a_failed_realisation_costs_what_an_infeasible_design_does():
     """A failed realisation (non-finite, state bound) pays the clipped tracking term plus the lost penalty and the
     infeasible design's cost (Objective.constraint), so that failing everywhere scores worse than tracking badly
     everywhere with a high cost: the overload family's case, where random search returned a design that failed on
