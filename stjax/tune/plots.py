@@ -7,7 +7,6 @@ import jax
 import numpy as np
 
 from ..simulate import simulate
-from .family import random_phase_disturbance
 from .objective import _controller
 
 __all__ = ["plot_report"]
@@ -19,7 +18,7 @@ def _on_cpu(tree):
     return jax.tree_util.tree_map(lambda x: jax.device_put(x, cpu) if isinstance(x, jax.Array) else x, tree)
 
 
-def plot_report(result, out, plant, task, designs, kind_of, hkey, iae_arrays, family=None):
+def plot_report(result, out, plant, task, designs, kind_of, hkey, iae_arrays, family):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -75,8 +74,7 @@ def plot_report(result, out, plant, task, designs, kind_of, hkey, iae_arrays, fa
     # before/after on one held-out realisation of the run's family. One realisation's 19 s loop is sequential
     # work: on the host CPU, where a GPU run's figures phase spent about 20 of its 25 s running it on the GPU
     # (results/tuning/gpu_check_h100, not re-measured there since).
-    fam = family or (lambda k: random_phase_disturbance(k, plant.n_dof))
-    dist = fam(jax.random.fold_in(hkey, 0))
+    dist = family(jax.random.fold_in(hkey, 0))
     fig, axs = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
     for name in ("paper", "tuned"):
         c = _controller(plant.arm, designs[name], kind_of[name], plant.tau_max, None)
