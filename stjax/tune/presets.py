@@ -176,14 +176,14 @@ def _merge_timings(into: _Timings, res, phase):
     e["n_compilations"] += v.get("n_compilations", 0)
 
 
-def tuner_vs_baselines(held: dict) -> dict | None:
-    """The tuner's held-out objective against the derivative-free baselines' at its rollouts (CMA-ES, random search):
+def tuner_vs_baselines(held: dict, baselines) -> dict | None:
+    """The tuner's held-out objective against the derivative-free baselines' at its rollouts (``baselines``: the
+    names of the designs they returned, as held out in ``held``):
     ``{"tuned": J, "baselines": {name: J}, "beaten_by": [names whose J is lower, best first]}``; None without
     baselines. The run's ``gains`` stay the tuner's: a baseline that did better is reported, not swapped in (the
     held-out set would then pick the design it scores)."""
     t = held.get("tuned", {}).get("objective")
-    rows = {b: float(m["objective"]) for b, m in held.items()
-            if (b.startswith("cma_es") or b == "random_search") and "objective" in m}
+    rows = {b: float(held[b]["objective"]) for b in baselines if "objective" in held.get(b, {})}
     if t is None or not rows:
         return None
     t = float(t)
@@ -266,7 +266,7 @@ def run_preset(name: str, cfg: dict, out: Path, *, resume=True, progress=True) -
             print_heldout(dname, met)
     ctx.heldout_wall_s = time.perf_counter() - t_ver
     result = p.report(ctx)
-    result["tuner_vs_baselines"] = tuner_vs_baselines(ctx.held)
+    result["tuner_vs_baselines"] = tuner_vs_baselines(ctx.held, ctx.baselines)
     if cfg.get("plots", False) and p.plot is not None:
         t1 = time.perf_counter()
         try:
